@@ -75,7 +75,7 @@ async def run_mode(mode: str, n: int, broker: MosquittoBroker, tmp: Path) -> dic
         cmds.append(c)
 
     watch = bus("watch", "greentwin_admin")
-    watch.subscribe(ARM_COMMAND, on_cmd)
+    watch.subscribe(ARM_COMMAND, on_cmd, observe=True)
     twin, glove = bus("twin_state", "twin_state"), bus("glove_ingest", "glove_ingest")
     tasks = [asyncio.create_task(b.run()) for b in (arm_bus, watch, twin, glove)]
     for b in (arm_bus, watch, twin, glove):

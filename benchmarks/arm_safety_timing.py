@@ -58,8 +58,8 @@ async def run(broker: MosquittoBroker, trials: int) -> None:
         states.append((now_ns(), s))
 
     watch = bus("watch", "greentwin_admin")
-    watch.subscribe(ARM_COMMAND, on_cmd)
-    watch.subscribe(ARM_STATE, on_state)
+    watch.subscribe(ARM_COMMAND, on_cmd, observe=True)
+    watch.subscribe(ARM_STATE, on_state, observe=True)
     twin, glove, op = (
         bus("twin_state", "twin_state"),
         bus("ingest", "glove_ingest"),

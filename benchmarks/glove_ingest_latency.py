@@ -101,7 +101,7 @@ async def serial_case(
 ) -> dict[str, float]:
     site = f"bs{wire}{os.getpid()}"
     sub = Collector()
-    await bus_for(broker, site, "predictor", lambda b: b.subscribe(GLOVE_SAMPLE, sub))
+    await bus_for(broker, site, "predictor", lambda b: b.subscribe(GLOVE_SAMPLE, sub, observe=True))
     master, slave = os.openpty()
     tty.setraw(slave)
     link = tmp / f"glove-{wire}"
@@ -172,7 +172,10 @@ async def replay_case(
     sub = Collector()
     watched = "rep" if gloves == 1 else "rep-000"
     await bus_for(
-        broker, site, "predictor", lambda b: b.subscribe(GLOVE_SAMPLE, sub, glove=watched)
+        broker,
+        site,
+        "predictor",
+        lambda b: b.subscribe(GLOVE_SAMPLE, sub, glove=watched, observe=True),
     )
     take = ROOT / "tests" / "fixtures" / "asl_small" / "001"
     mport = free_port()
@@ -231,7 +234,7 @@ def _cpu(pid: int) -> float:
 async def baseline(broker: MosquittoBroker, seconds: float) -> list[float]:
     site = f"bb{os.getpid()}"
     sub = Collector()
-    await bus_for(broker, site, "predictor", lambda b: b.subscribe(GLOVE_SAMPLE, sub))
+    await bus_for(broker, site, "predictor", lambda b: b.subscribe(GLOVE_SAMPLE, sub, observe=True))
     pub = await bus_for(broker, site, "glove_ingest")
     hand = HandAngles(thumb=1, index=2, middle=3, ring=4, little=5, palm_x=6, palm_y=7)
     loop = asyncio.get_running_loop()

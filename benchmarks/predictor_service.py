@@ -122,7 +122,7 @@ async def drive(
 
     pw = broker.passwords
     sub = Bus("bench-sub", settings, username="greentwin_admin", password=pw["greentwin_admin"])
-    sub.subscribe(GLOVE_PREDICTED, on_pred)
+    sub.subscribe(GLOVE_PREDICTED, on_pred, observe=True)
     sub.subscribe(STATUS, on_status)
     task = asyncio.create_task(sub.run())
     await sub.wait_connected()

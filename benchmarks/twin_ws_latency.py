@@ -96,9 +96,9 @@ async def run_mqtt(st: Stack, seconds: float, which: str) -> tuple[Latencies, in
                 lat.record(h.real_seq, h.real_t_sense_ns, t)
 
     if which == "sample":
-        sub.subscribe(GLOVE_SAMPLE, on_sample)
+        sub.subscribe(GLOVE_SAMPLE, on_sample, observe=True)
     else:
-        sub.subscribe(TWIN_STATE, on_state)
+        sub.subscribe(TWIN_STATE, on_state, observe=True)
     pub = st.bus("bench-glove", "glove_ingest")
     tasks = [asyncio.create_task(sub.run()), asyncio.create_task(pub.run())]
     await sub.wait_connected()

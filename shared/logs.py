@@ -59,3 +59,30 @@ def setup_logging(service: str, level: str = "INFO", fmt: LogFormat = "json") ->
 def event(logger: logging.Logger, level: int, name: str, **fields: Any) -> None:
     """Log one structured event: `event(log, logging.WARNING, "rejected", topic=t)`."""
     logger.log(level, name, extra=fields)
+
+
+class LogSampler:
+    """Rate-limits repetitive events: the first per key per interval, with a count of the rest.
+
+    Every rejection is still counted in a metric; the log gets a sample, so a flood of bad
+    messages cannot fill the disk or drown the events that matter.
+    """
+
+    def __init__(self, interval_s: float = 10.0, *, clock: Any = time.monotonic) -> None:
+        self.interval_s = interval_s
+        self._clock = clock
+        self._last: dict[tuple[str, ...], float] = {}
+        self._suppressed: dict[tuple[str, ...], int] = {}
+
+    def allow(self, *key: str) -> int | None:
+        """None to stay silent; else how many were suppressed since the last line."""
+        now = self._clock()
+        last = self._last.get(key)
+        if last is not None and now - last < self.interval_s:
+            self._suppressed[key] = self._suppressed.get(key, 0) + 1
+            return None
+        if len(self._last) > 4096:  # keys come from topics: bound the memory too
+            self._last.clear()
+            self._suppressed.clear()
+        self._last[key] = now
+        return self._suppressed.pop(key, 0)

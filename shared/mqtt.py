@@ -1,9 +1,17 @@
 """The one MQTT adapter (the only module that imports aiomqtt).
 
-A `Bus` owns one broker session at a time inside one reconnect loop (`run`): connect with a
-retained last will `offline`, publish a retained `online`, subscribe to every registered
-filter, dispatch decoded messages; on loss, back off `uniform(0, min(cap, base·1.5ⁿ))` and
-start over. A refused login or authorization raises `AuthRefused` instead of retrying.
+`async with Bus(...) as bus:` is the one way to run a broker session: inside the block one
+reconnect loop connects with a retained last will `offline`, publishes a retained `online`,
+subscribes to every registered filter in one SUBSCRIBE, runs the on-connect hooks (publishers
+of safety state re-assert it) and dispatches decoded messages; on loss it backs off
+`uniform(0, min(cap, base·1.5ⁿ))` and starts over. A refused login raises `AuthRefused` out
+of the block instead of retrying.
+
+Input is taken in by an `Inbox` (control before data, newest before old, bounded) and checked
+before any handler sees it: schema, identity (payload ids equal the topic's), and for sensed
+data the age against now (older than `max_age_ms` is dropped, ahead by `max_future_ms` is
+refused). Handlers of the safety and control lanes run in their own task, so a slow data
+handler never delays an e-stop. Rejections are all counted and logged by sample.
 """
 
 from __future__ import annotations
@@ -11,11 +19,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import random
+import secrets
 import socket
 from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, Generic, Literal, TypeVar
+from types import TracebackType
+from typing import Any, Generic, Literal, Self, TypeVar, cast
 
 import aiomqtt
 from paho.mqtt.packettypes import PacketTypes
@@ -24,7 +35,8 @@ from pydantic import ValidationError
 
 from shared import metrics
 from shared.errors import AuthRefused
-from shared.logs import event
+from shared.inbox import Inbox, Lane
+from shared.logs import LogSampler, event
 from shared.schemas import Message, ServiceStatus, now_ns
 from shared.settings import BusSettings
 from shared.topics import STATUS, TopicSpec
@@ -32,10 +44,18 @@ from shared.topics import STATUS, TopicSpec
 log = logging.getLogger("greentwin.mqtt")
 M = TypeVar("M", bound=Message)
 Handler = Callable[[M, Mapping[str, str]], Awaitable[None]]
+Hook = Callable[[], Awaitable[None]]
 
 # CONNACK reason codes after which retrying cannot help (MQTT 3.1.1: 4, 5; MQTT 5: 0x86..0x8C).
 _REFUSED = {4, 5, 134, 135, 138, 140}
 _NODELAY = (socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+# Where a topic matches several subscriptions, the most urgent lane takes it.
+_LANE_ORDER: dict[Lane, int] = {"safety": 0, "control": 1, "stream": 2, "data": 3}
+
+
+def unique_client_id(service: str) -> str:
+    """A client id no other process shares (a shared id makes the broker drop one of them)."""
+    return f"{service[:40]}-{os.getpid()}-{secrets.token_hex(6)}"
 
 
 @dataclass(frozen=True)
@@ -43,10 +63,17 @@ class _Subscription(Generic[M]):
     spec: TopicSpec[M]
     filter: str
     handler: Handler[M]
+    observe: bool
 
 
 class Bus:
-    """Typed publish and subscribe over one reconnecting MQTT 5 session."""
+    """Typed publish and subscribe over one reconnecting MQTT 5 session.
+
+    The status topic is `status/{identity}/{instance}`: `identity` is the broker user name
+    (else the service name), which the ACL ties to the credential; `instance` tells processes
+    of one service apart (shards). `client_id` is random per process and published nowhere, so
+    no client can take over another's session by reusing its id.
+    """
 
     def __init__(
         self,
@@ -56,39 +83,83 @@ class Bus:
         username: str | None = None,
         password: str | None = None,
         client_id: str | None = None,
+        instance: str = "main",
         version: str = "",
     ) -> None:
         self.service = service
+        self.instance = instance
         self.settings = settings
         self.site = settings.site
-        self.client_id = client_id or service
+        self.identity = username or service
+        self.client_id = client_id or unique_client_id(service)
         self._username = username
         self._password = password
         self._version = version
         self._subs: list[_Subscription[Any]] = []
+        self._hooks: list[Hook] = []
         self._client: aiomqtt.Client | None = None
+        self._inflight: set[asyncio.Task[bool]] = set()
+        self._task: asyncio.Task[None] | None = None
+        self._owner: asyncio.Task[Any] | None = None
+        self._failed = False
+        self._logs = LogSampler()
         self.connected = asyncio.Event()
         self.sessions = 0
+        self.inbox: Inbox | None = None
 
     # -- registration -------------------------------------------------------------------
     def subscribe(
-        self, spec: TopicSpec[M], handler: Handler[M], *, site: str | None = None, **params: str
+        self,
+        spec: TopicSpec[M],
+        handler: Handler[M],
+        *,
+        site: str | None = None,
+        observe: bool = False,
+        **params: str,
     ) -> str:
-        """Register a handler before `run`; it is (re)subscribed on every connect."""
+        """Register a handler; it is (re)subscribed on every connect.
+
+        `observe=True` is for observers that act on nothing (the latency probe, recorders,
+        tests): they see every data message in order, through a bounded FIFO, however old.
+        """
         topic_filter = spec.filter(site or self.site, **params)
-        self._subs.append(_Subscription(spec, topic_filter, handler))
+        self._subs.append(_Subscription(spec, topic_filter, handler, observe))
+        client = self._client
+        if client is not None and self.connected.is_set():
+            # Registered while connected: subscribe now (registrations made before the
+            # session starts go out together in its one SUBSCRIBE).
+            self._spawn(self._subscribe_late(client, topic_filter, spec.qos))
         return topic_filter
+
+    def on_connect(self, hook: Hook) -> None:
+        """Run `hook` after every (re)connect and subscribe: re-publish safety state."""
+        self._hooks.append(hook)
 
     # -- publishing ---------------------------------------------------------------------
     async def publish(self, spec: TopicSpec[M], payload: M, **params: str) -> bool:
         """Publish a model on its topic with the catalogue's QoS, retain and expiry.
 
-        Returns False (and counts it) when there is no session: a 50 Hz stream does not
-        queue up while the broker is away.
+        Waits for the broker's acknowledgement at QoS 1. Returns False (and counts it) when
+        there is no session: a 50 Hz stream does not queue up while the broker is away.
         """
         if not isinstance(payload, spec.model):
             raise TypeError(f"{spec.name} carries {spec.model.__name__}, not {type(payload)}")
         return await self.publish_raw(spec, payload.to_json(), **params)
+
+    def publish_soon(self, spec: TopicSpec[M], payload: M, **params: str) -> bool:
+        """Publish without waiting: for handlers and control loops that must not block on
+        the network. At most `publish_inflight_max` wait for their acknowledgement; past that
+        the message is dropped and counted. False when it was not handed on."""
+        if not isinstance(payload, spec.model):
+            raise TypeError(f"{spec.name} carries {spec.model.__name__}, not {type(payload)}")
+        if not self.connected.is_set():
+            metrics.DROPPED.labels(self.service, spec.name, "disconnected").inc()
+            return False
+        if len(self._inflight) >= self.settings.publish_inflight_max:
+            metrics.DROPPED.labels(self.service, spec.name, "inflight_full").inc()
+            return False
+        self._spawn(self.publish_raw(spec, payload.to_json(), **params))
+        return True
 
     async def publish_raw(self, spec: TopicSpec[Any], data: bytes, **params: str) -> bool:
         """Publish bytes on a catalogue topic (benchmarks, fault-injection tests)."""
@@ -102,15 +173,59 @@ class Bus:
             await client.publish(topic, data, qos=spec.qos, retain=spec.retain, properties=props)
         except aiomqtt.MqttError as exc:
             metrics.DROPPED.labels(self.service, spec.name, "publish_failed").inc()
-            event(log, logging.WARNING, "publish_failed", topic=topic, error=str(exc))
+            self._sampled(logging.WARNING, "publish_failed", spec.name, topic=topic, error=str(exc))
             return False
         finally:
             _raise_if_cancelling()
         metrics.PUBLISHED.labels(self.service, spec.name).inc()
         return True
 
-    # -- the session loop ---------------------------------------------------------------
-    async def run(self) -> None:
+    def _spawn(self, coro: Awaitable[Any]) -> None:
+        task: asyncio.Task[Any] = asyncio.ensure_future(coro)
+        self._inflight.add(task)
+        task.add_done_callback(self._inflight.discard)
+
+    # -- running ------------------------------------------------------------------------
+    async def __aenter__(self) -> Self:
+        if self._task is not None:
+            raise RuntimeError("a Bus runs once")
+        self._owner = asyncio.current_task()
+        self._task = asyncio.create_task(self._run(), name=f"{self.service}.mqtt")
+        self._task.add_done_callback(self._on_run_done)
+        return self
+
+    async def __aexit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        task = self._task
+        assert task is not None
+        if not task.done():
+            task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        for t in list(self._inflight):
+            t.cancel()
+        if self._failed and task.exception() is not None:
+            # The session loop ended the block (a refused login): say why, not "cancelled".
+            owner = self._owner
+            if owner is not None:
+                owner.uncancel()
+            raise cast(BaseException, task.exception())
+
+    def _on_run_done(self, task: asyncio.Task[None]) -> None:
+        if task.cancelled() or task.exception() is None:
+            return
+        self._failed = True
+        if self._owner is not None and not self._owner.done():
+            self._owner.cancel()
+
+    async def wait_connected(self, timeout: float = 10.0) -> None:
+        await asyncio.wait_for(self.connected.wait(), timeout)
+
+    async def _run(self) -> None:
         """Connect, subscribe and dispatch until cancelled, reconnecting with backoff."""
         attempt = 0
         while True:
@@ -135,8 +250,36 @@ class Bus:
             event(log, logging.INFO, "mqtt_reconnect_in", delay_s=round(delay, 3))
             await asyncio.sleep(delay)
 
+    def _new_inbox(self) -> Inbox:
+        s = self.settings
+        return Inbox(
+            self._route,
+            control_max=s.inbox_control_max,
+            data_topics_max=s.inbox_data_topics_max,
+            stream_max=s.inbox_stream_max,
+            on_drop=self._dropped_on_receipt,
+        )
+
+    def _route(self, topic: str) -> Lane | None:
+        best: Lane | None = None
+        for sub in self._subs:
+            if aiomqtt.Topic(topic).matches(sub.filter):
+                lane: Lane = "stream" if sub.observe and sub.spec.lane == "data" else sub.spec.lane
+                if best is None or _LANE_ORDER[lane] < _LANE_ORDER[best]:
+                    best = lane
+        return best
+
+    def _dropped_on_receipt(self, topic: str, reason: str) -> None:
+        name = next(
+            (x.spec.name for x in self._subs if aiomqtt.Topic(topic).matches(x.filter)), "unknown"
+        )
+        metrics.DROPPED.labels(self.service, name, reason).inc()
+        if reason != "superseded":  # latest-wins is the design, not an event
+            self._sampled(logging.WARNING, "message_dropped", name, reason, topic=topic)
+
     async def _session(self) -> None:
         s = self.settings
+        inbox = self._new_inbox()
         client = aiomqtt.Client(
             s.host,
             s.port,
@@ -147,7 +290,7 @@ class Bus:
             if s.protocol == "5"
             else aiomqtt.ProtocolVersion.V311,
             will=aiomqtt.Will(
-                STATUS.topic(self.site, service=self.client_id),
+                STATUS.topic(self.site, service=self.identity, instance=self.instance),
                 self._status("offline").to_json(),
                 qos=STATUS.qos,
                 retain=True,
@@ -158,17 +301,24 @@ class Bus:
             tls_params=aiomqtt.TLSParameters(ca_certs=str(s.ca_file) if s.ca_file else None)
             if s.tls
             else None,
+            # aiomqtt builds its queue with this; ours is bounded and prioritized.
+            queue_type=cast("type[asyncio.Queue[aiomqtt.Message]]", lambda maxsize=0: inbox),
+            max_queued_outgoing_messages=s.publish_inflight_max * 4,
         )
         async with client:
             self._client = client
+            self.inbox = inbox
             if self.sessions:
                 metrics.RECONNECTS.labels(self.service).inc()
             self.sessions += 1
-            for sub in self._subs:
-                await client.subscribe(sub.filter, qos=sub.spec.qos)
+            filters = list(dict.fromkeys((x.filter, x.spec.qos) for x in self._subs))
+            if filters:
+                await client.subscribe(filters)
             self.connected.set()
             metrics.CONNECTED.labels(self.service).set(1)
-            await self.publish(STATUS, self._status("online"), service=self.client_id)
+            await self.publish(
+                STATUS, self._status("online"), service=self.identity, instance=self.instance
+            )
             event(
                 log,
                 logging.INFO,
@@ -176,22 +326,41 @@ class Bus:
                 host=s.host,
                 port=s.port,
                 client_id=self.client_id,
-                subscriptions=[x.filter for x in self._subs],
+                instance=self.instance,
+                subscriptions=[f for f, _ in filters],
             )
+            for hook in self._hooks:
+                self._spawn(hook())
             try:
-                _raise_if_cancelling()
-                async for message in client.messages:
-                    await self._dispatch(str(message.topic), message)
+                async with asyncio.TaskGroup() as tg:
+                    tg.create_task(self._drain_data(inbox), name=f"{self.service}.data")
                     _raise_if_cancelling()
-            except asyncio.CancelledError:
+                    # aiomqtt's iterator serves the inbox's safety and control lanes and
+                    # raises when the session drops, which ends the data task too.
+                    async for message in client.messages:
+                        await self._dispatch(str(message.topic), message)
+                        _raise_if_cancelling()
+            except* aiomqtt.MqttError as group:
+                raise group.exceptions[0] from None
+            except* asyncio.CancelledError:
                 # Graceful stop: say offline ourselves (the will fires only on a lost link).
                 await asyncio.shield(self._say_offline(client))
-                raise
+                raise asyncio.CancelledError from None
+
+    async def _drain_data(self, inbox: Inbox) -> None:
+        while True:
+            message = await inbox.get_data()
+            await self._dispatch(str(message.topic), message)
+            _raise_if_cancelling()
+
+    async def _subscribe_late(self, client: aiomqtt.Client, topic_filter: str, qos: int) -> None:
+        with contextlib.suppress(aiomqtt.MqttError):
+            await client.subscribe(topic_filter, qos=qos)
 
     async def _say_offline(self, client: aiomqtt.Client) -> None:
         with contextlib.suppress(aiomqtt.MqttError):
             await client.publish(
-                STATUS.topic(self.site, service=self.client_id),
+                STATUS.topic(self.site, service=self.identity, instance=self.instance),
                 self._status("offline").to_json(),
                 qos=1,
                 retain=True,
@@ -229,6 +398,15 @@ class Bus:
                 reason = "bad_json" if _is_json_error(exc) else "schema"
                 self._reject(sub.spec, topic, reason, _first_error(exc))
                 continue
+            refusal = self._check(sub, payload, params)
+            if refusal is not None:
+                reason, detail = refusal
+                if reason == "stale":
+                    metrics.DROPPED.labels(self.service, sub.spec.name, "stale").inc()
+                    self._sampled(logging.INFO, "stale_dropped", sub.spec.name, detail=detail)
+                else:
+                    self._reject(sub.spec, topic, reason, detail)
+                continue
             metrics.RECEIVED.labels(self.service, sub.spec.name).inc()
             try:
                 await sub.handler(payload, params)
@@ -238,13 +416,45 @@ class Bus:
                 metrics.HANDLER_ERRORS.labels(self.service, sub.spec.name).inc()
                 log.exception("handler_failed", extra={"topic": topic})
 
+    def _check(
+        self, sub: _Subscription[Any], payload: Message, params: Mapping[str, str]
+    ) -> tuple[str, str] | None:
+        """Identity and freshness; None when the message may be acted on."""
+        for param, field in sub.spec.identity:
+            claimed = getattr(payload, field)
+            if claimed != params[param]:
+                return "identity", f"{field}={claimed!r} on the topic of {params[param]!r}"
+        if sub.spec.stamp is None or sub.observe:
+            return None
+        s = self.settings
+        age_ms = (now_ns() - getattr(payload, sub.spec.stamp)) / 1e6 + s.clock_offset_ms
+        if age_ms > s.max_age_ms:
+            return "stale", f"{age_ms:.1f} ms old (limit {s.max_age_ms:g} ms)"
+        if -age_ms > s.max_future_ms:
+            return "from_future", f"stamped {-age_ms:.0f} ms ahead of now"
+        return None
+
     def _reject(self, spec: TopicSpec[Any], topic: str, reason: str, detail: str) -> None:
         metrics.REJECTED.labels(self.service, spec.name, reason).inc()
-        event(log, logging.WARNING, "message_rejected", topic=topic, reason=reason, detail=detail)
+        self._sampled(
+            logging.WARNING, "message_rejected", spec.name, reason, topic=topic, detail=detail
+        )
+
+    def _sampled(self, level: int, name: str, *key: str, **fields: Any) -> None:
+        suppressed = self._logs.allow(name, *key)
+        if suppressed is None:
+            return
+        if suppressed:
+            fields["suppressed_since_last"] = suppressed
+        event(log, level, name, topic_name=key[0] if key else "", **fields)
 
     def _status(self, state: Literal["online", "offline"]) -> ServiceStatus:
         return ServiceStatus(
-            service=self.client_id, state=state, t_ns=now_ns(), version=self._version
+            service=self.identity,
+            instance=self.instance,
+            state=state,
+            t_ns=now_ns(),
+            version=self._version,
         )
 
     # -- introspection ------------------------------------------------------------------
@@ -255,9 +465,6 @@ class Bus:
         if not isinstance(sock, socket.socket):
             return False
         return bool(sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
-
-    async def wait_connected(self, timeout: float = 10.0) -> None:
-        await asyncio.wait_for(self.connected.wait(), timeout)
 
 
 def _raise_if_cancelling() -> None:

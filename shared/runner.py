@@ -31,16 +31,16 @@ def make_bus(service: str, bus: BusSettings, settings: ServiceSettings, version:
         bus,
         username=settings.mqtt_username,
         password=settings.mqtt_password.get_secret_value() if settings.mqtt_password else None,
-        client_id=settings.client_id or service,
+        client_id=settings.client_id,
+        instance=settings.instance,
         version=version,
     )
 
 
 async def serve(bus: Bus, body: Body) -> None:
-    """Run the bus session loop and the service's body side by side until one ends."""
-    async with asyncio.TaskGroup() as tg:
-        tg.create_task(bus.run(), name=f"{bus.service}.mqtt")
-        tg.create_task(body(bus), name=f"{bus.service}.body")
+    """Run the service's body inside the bus session until either ends."""
+    async with bus:
+        await body(bus)
 
 
 def run_service(

@@ -42,6 +42,31 @@ class BusSettings(BaseSettings):
     backoff_cap_s: Annotated[float, Field(gt=0, le=600)] = Field(
         20.0, description="reconnect backoff ceiling"
     )
+    max_age_ms: Annotated[float, Field(gt=0, le=60_000)] = Field(
+        100.0,
+        description="a sample (or prediction) sensed longer ago than this is dropped, never acted "
+        "on; raise it only for links slower than this (a cloud twin far from the glove)",
+    )
+    max_future_ms: Annotated[float, Field(ge=0, le=60_000)] = Field(
+        2000.0, description="a sense stamp further than this ahead of now is refused"
+    )
+    clock_offset_ms: Annotated[float, Field(ge=-3_600_000, le=3_600_000)] = Field(
+        0.0,
+        description="publisher clock − this host's clock (what the latency probe measures), "
+        "subtracted from sense stamps before judging their age",
+    )
+    inbox_control_max: Annotated[int, Field(ge=1, le=1_000_000)] = Field(
+        1024, description="safety and control messages held per lane (oldest dropped past it)"
+    )
+    inbox_data_topics_max: Annotated[int, Field(ge=1, le=1_000_000)] = Field(
+        4096, description="data topics (gloves, arms) held at once, newest message each"
+    )
+    inbox_stream_max: Annotated[int, Field(ge=1, le=1_000_000)] = Field(
+        10_000, description="data messages held for observers that see every one (the probe)"
+    )
+    publish_inflight_max: Annotated[int, Field(ge=1, le=100_000)] = Field(
+        256, description="QoS 1 publishes awaiting their acknowledgement (more are dropped)"
+    )
 
 
 class ServiceSettings(BaseSettings):
@@ -54,7 +79,14 @@ class ServiceSettings(BaseSettings):
     client_id: str | None = Field(
         None,
         pattern=r"^[A-Za-z0-9_.-]{1,64}$",
-        description="MQTT client id and status topic level; defaults to the service name",
+        description="MQTT client id; defaults to the service name and a random suffix, unique "
+        "per process (the status topic level is the user name, not this)",
+    )
+    instance: str = Field(
+        "main",
+        pattern=r"^[A-Za-z0-9_.-]{1,64}$",
+        description="which process of this service (main, or a shard such as 0of2): the "
+        "status topic's last level",
     )
     metrics_port: Annotated[int, Field(ge=0, le=65535)] = Field(
         0, description="Prometheus /metrics port (0 = off)"

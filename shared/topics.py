@@ -9,7 +9,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from string import Formatter
-from typing import Generic, TypeVar
+from typing import Generic, Literal, TypeVar
 
 from shared.errors import TopicError
 from shared.schemas import (
@@ -35,6 +35,7 @@ from shared.schemas import (
 ROOT = "greentwin"
 _LEVEL = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 M = TypeVar("M", bound=Message)
+Lane = Literal["safety", "control", "data"]
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,15 @@ class TopicSpec(Generic[M]):
     expiry_s: int | None  # MQTT 5 message expiry; None = never expires
     publishers: str
     description: str
+    # How a receiver takes it in (shared/inbox.py): safety and control before data; data is
+    # latest-wins per topic.
+    lane: Lane = field(default="data", kw_only=True)
+    # Topic parameter → payload field that must carry the same id (identity is the topic's,
+    # which the broker's ACL ties to the credential; a payload naming another id is refused).
+    identity: tuple[tuple[str, str], ...] = field(default=(), kw_only=True)
+    # The payload's sense-time stamp (ns since the epoch): a receiver drops messages older
+    # than its age limit and refuses stamps from the future.
+    stamp: str | None = field(default=None, kw_only=True)
     params: tuple[str, ...] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -108,6 +118,9 @@ GLOVE_SAMPLE = TopicSpec(
     2,
     "glove_ingest",
     "One 50 Hz glove reading (latest value wins; late ones expire).",
+    lane="data",
+    identity=(("glove", "glove"),),
+    stamp="t_sense_ns",
 )
 GLOVE_PREDICTED = TopicSpec(
     "glove_predicted",
@@ -118,6 +131,9 @@ GLOVE_PREDICTED = TopicSpec(
     2,
     "predictor",
     "The hand predicted at t_target_ns.",
+    lane="data",
+    identity=(("glove", "glove"),),
+    stamp="t_sense_ns",
 )
 ARM_COMMAND = TopicSpec(
     "arm_command",
@@ -128,6 +144,8 @@ ARM_COMMAND = TopicSpec(
     1,
     "arm_commander",
     "Bounded joint command sent to the arm hardware.",
+    lane="data",
+    identity=(("arm", "arm"),),
 )
 ARM_STATE = TopicSpec(
     "arm_state",
@@ -138,6 +156,8 @@ ARM_STATE = TopicSpec(
     None,
     "arm_commander",
     "Desired and reported joints, mode and safety status.",
+    lane="data",
+    identity=(("arm", "arm"),),
 )
 ARM_REPLY = TopicSpec(
     "arm_reply",
@@ -148,6 +168,8 @@ ARM_REPLY = TopicSpec(
     10,
     "arm_commander",
     "accepted / clamped / rejected answer to a twin arm target.",
+    lane="control",
+    identity=(("arm", "arm"),),
 )
 ARM_ESTOP = TopicSpec(
     "arm_estop",
@@ -158,6 +180,8 @@ ARM_ESTOP = TopicSpec(
     None,
     "twin_state, operator",
     "Emergency stop, latched until an authorized reset.",
+    lane="safety",
+    identity=(("arm", "arm"),),
 )
 TWIN_ARM_TARGET = TopicSpec(
     "twin_arm_target",
@@ -168,6 +192,7 @@ TWIN_ARM_TARGET = TopicSpec(
     2,
     "twin_state",
     "Arm target from the twin (Digital2Real, Digital2Digital).",
+    lane="control",
 )
 TWIN_STATE = TopicSpec(
     "twin_state",
@@ -178,6 +203,7 @@ TWIN_STATE = TopicSpec(
     None,
     "twin_state",
     "The twin's state; version grows with every change.",
+    lane="data",
 )
 TWIN_MODE = TopicSpec(
     "twin_mode",
@@ -188,6 +214,7 @@ TWIN_MODE = TopicSpec(
     None,
     "twin_state",
     "Real2Digital, Digital2Real or Digital2Digital.",
+    lane="safety",
 )
 PROBE_PING = TopicSpec(
     "probe_ping",
@@ -198,6 +225,7 @@ PROBE_PING = TopicSpec(
     5,
     "latency_probe",
     "Clock-offset ping to a peer (t1).",
+    lane="control",
 )
 PROBE_ECHO = TopicSpec(
     "probe_echo",
@@ -208,6 +236,8 @@ PROBE_ECHO = TopicSpec(
     5,
     "latency_probe",
     "The peer's echo (t1, t2, t3).",
+    lane="control",
+    identity=(("peer", "peer"),),
 )
 PROBE_ESTIMATE = TopicSpec(
     "probe_estimate",
@@ -218,16 +248,20 @@ PROBE_ESTIMATE = TopicSpec(
     60,
     "latency_probe",
     "One-way latency, clock offset and effective latency of a link.",
+    lane="data",
+    identity=(("link", "link"),),
 )
 STATUS = TopicSpec(
     "status",
-    "status/{service}",
+    "status/{service}/{instance}",
     ServiceStatus,
     1,
     True,
     None,
-    "every service (topic level = its MQTT client id)",
+    "every service (levels = its broker user name, and its instance: main or a shard)",
     "online, or the last will offline.",
+    lane="control",
+    identity=(("service", "service"), ("instance", "instance")),
 )
 GREENHOUSE_TELEMETRY = TopicSpec(
     "greenhouse_telemetry",
@@ -238,6 +272,8 @@ GREENHOUSE_TELEMETRY = TopicSpec(
     60,
     "greenhouse nodes",
     "DHT11, water level, spectrometer, LED and fan state.",
+    lane="data",
+    identity=(("node", "node"),),
 )
 GREENHOUSE_COMMAND = TopicSpec(
     "greenhouse_command",
@@ -248,6 +284,8 @@ GREENHOUSE_COMMAND = TopicSpec(
     30,
     "nodered",
     "LED and fan commands for a node.",
+    lane="control",
+    identity=(("node", "node"),),
 )
 GREENHOUSE_ALERT = TopicSpec(
     "greenhouse_alert",
@@ -258,6 +296,8 @@ GREENHOUSE_ALERT = TopicSpec(
     3600,
     "nodered",
     "Water low, temperature out of band, sensor silent.",
+    lane="control",
+    identity=(("node", "node"),),
 )
 
 CATALOGUE: tuple[TopicSpec[Message], ...] = (

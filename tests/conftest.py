@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import asyncio
+import contextlib
 import logging
 import uuid
 from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
@@ -78,7 +78,7 @@ def bus_settings(broker: MosquittoBroker, site: str) -> BusSettings:
 @pytest.fixture
 async def make_bus(mosquitto: MosquittoBroker, site: str) -> AsyncIterator[BusFactory]:
     """`await make_bus("svc", user="predictor")`: a connected Bus running in the background."""
-    tasks: list[asyncio.Task[None]] = []
+    stack = contextlib.AsyncExitStack()
 
     async def factory(
         service: str,
@@ -99,12 +99,10 @@ async def make_bus(mosquitto: MosquittoBroker, site: str) -> AsyncIterator[BusFa
         )
         if setup:
             setup(bus)
-        tasks.append(asyncio.create_task(bus.run(), name=f"bus-{service}"))
+        await stack.enter_async_context(bus)
         if wait:
             await bus.wait_connected(5)
         return bus
 
-    yield factory
-    for t in tasks:
-        t.cancel()
-    await asyncio.gather(*tasks, return_exceptions=True)
+    async with stack:
+        yield factory

@@ -51,15 +51,10 @@ def estop(
     from shared.topics import ARM_ESTOP
 
     async def send() -> bool:
-        bus = Bus("arm-estop-cli", BusSettings(), username=user, password=password)
-        task = asyncio.create_task(bus.run())
-        try:
+        async with Bus("arm-estop-cli", BusSettings(), username=user, password=password) as bus:
             await bus.wait_connected(10)
             msg = EStop(arm=arm, engaged=not reset, by=by, reason=reason, t_ns=now_ns())
             return await bus.publish(ARM_ESTOP, msg, arm=arm)
-        finally:
-            task.cancel()
-            await asyncio.gather(task, return_exceptions=True)
 
     try:
         ok = asyncio.run(send())

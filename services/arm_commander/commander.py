@@ -15,6 +15,7 @@ from typing import Literal
 from services.arm_commander import metrics
 from services.arm_commander.config import ArmConfig
 from services.arm_commander.drivers import ArmDriver, ServoModelDriver
+from services.arm_commander.latch_store import Latch, LatchStore
 from services.arm_commander.mapping import hand_to_joints
 from services.arm_commander.safety import (
     Joints,
@@ -37,6 +38,7 @@ from shared.schemas import (
     GloveSample,
     Hop,
     Mode,
+    TwinMode,
     now_ns,
 )
 from shared.schemas.arm import ArmStatus
@@ -59,6 +61,9 @@ class Commander:
         default_mode: Mode = "Digital2Digital",
         glove: str | None = None,
         clock: Callable[[], float] = time.monotonic,
+        store: LatchStore | None = None,
+        max_age_s: float = 0.1,
+        max_gloves: int = 64,
     ) -> None:
         self.arm = arm
         self.config = config
@@ -81,6 +86,16 @@ class Commander:
         self._undo: tuple[str, Motion | None, float | None] | None = None
         self.input_hops: tuple[Hop, ...] = ()
         self.input_rx_ns: int | None = None
+        self.max_age_s = max_age_s
+        self.max_gloves = max_gloves
+        self.store = store
+        self.latch = store.load() if store is not None else Latch()
+        if self.latch.estop:
+            # Engaged before a restart (or a crash): engaged now, until an authorized reset.
+            self.sup.engage(self.latch.estop_by, self.latch.estop_reason)
+            event(log, logging.WARNING, "estop_restored", arm=arm, by=self.latch.estop_by)
+        if self.latch.mode is not None:
+            self.mode = self.latch.mode
 
     # -- which driver -------------------------------------------------------------------
     @property
@@ -106,14 +121,22 @@ class Commander:
         if self.mode != "Real2Digital":
             self._drop("mode")
             return False
+        age_s = (now_ns() - s.t_sense_ns) / 1e9
+        if age_s > self.max_age_s:
+            self._drop("stale_age")  # never acted on: the hand has moved on since
+            return False
         last = self.last_sample_seq.get(s.glove)
         # A duplicate or an older sample has seq ≤ the last and is not newer; a restarted
         # glove counts from 0 again but senses later, and is followed.
         if last is not None and s.seq <= last[0] and s.t_sense_ns <= last[1]:
             self._drop("stale_seq")
             return False
+        if last is None and len(self.last_sample_seq) >= self.max_gloves:
+            self._drop("too_many_gloves")
+            return False
         self.last_sample_seq[s.glove] = (s.seq, s.t_sense_ns)
-        if not self.sup.input_arrived(self.clock()):
+        now = self.clock()
+        if not self.sup.input_arrived(now, sensed_at=now - max(0.0, age_s)):
             self._drop("estop")
             return False
         self.goal, _ = clamp_to_limits(
@@ -162,7 +185,19 @@ class Commander:
             t_ns=now_ns(),
         )
 
-    def on_mode(self, mode: Mode) -> bool:
+    def on_mode(self, mode: Mode | TwinMode) -> bool:
+        """A mode message (or a bare mode, from tests and tools); True when it changed.
+
+        A message stamped before the one held is ignored: after a broker crash the retained
+        mode may be an older one than the twin last set.
+        """
+        if isinstance(mode, TwinMode):
+            if mode.t_ns < self.latch.mode_t_ns:
+                self._drop("stale_mode")
+                event(log, logging.WARNING, "stale_mode_ignored", arm=self.arm, mode=mode.mode)
+                return False
+            self._save(mode=mode.mode, mode_t_ns=mode.t_ns, mode_version=mode.version)
+            mode = mode.mode
         if mode == self.mode:
             return False
         event(log, logging.INFO, "mode_changed", arm=self.arm, old=self.mode, new=mode)
@@ -182,21 +217,49 @@ class Commander:
         if e.arm != self.arm:
             return False
         if e.engaged:
+            if e.t_ns <= self.latch.reset_t_ns:
+                self._drop("stale_estop")  # a retained engage that a later reset released
+                return False
             was = self.sup.estop
+            # Persist first: an acknowledged e-stop must survive a crash right after.
+            self._save(estop=True, estop_by=e.by, estop_reason=e.reason, estop_t_ns=e.t_ns)
             self.sup.engage(e.by, e.reason)
-            event(log, logging.WARNING, "estop_engaged", arm=self.arm, by=e.by, reason=e.reason)
+            if not was:
+                event(log, logging.WARNING, "estop_engaged", arm=self.arm, by=e.by, reason=e.reason)
             return not was
         if not self.sup.estop:
+            return False
+        if e.t_ns <= self.latch.estop_t_ns:
+            self._drop("stale_reset")  # older than the engagement it would release
+            event(log, logging.WARNING, "stale_reset_ignored", arm=self.arm, by=e.by)
             return False
         why = self.sup.reset(e.by, e.reason)
         if why:
             metrics.ESTOP_RESETS_REFUSED.labels(self.arm).inc()
             event(log, logging.WARNING, "estop_reset_refused", arm=self.arm, by=e.by, why=why)
             return False
+        self._save(estop=False, estop_by=e.by, estop_reason=e.reason, reset_t_ns=e.t_ns)
         self.goal = None
         self.smoother.reset()
         event(log, logging.WARNING, "estop_reset", arm=self.arm, by=e.by, reason=e.reason)
         return True
+
+    def estop_message(self) -> EStop | None:
+        """The engaged latch as a message to re-assert on the bus (None when released)."""
+        if not self.sup.estop:
+            return None
+        return EStop(
+            arm=self.arm,
+            engaged=True,
+            by=self.latch.estop_by or "arm_commander",
+            reason=self.latch.estop_reason[:256],
+            t_ns=self.latch.estop_t_ns or now_ns(),
+        )
+
+    def _save(self, **changes: object) -> None:
+        self.latch = self.latch.model_copy(update=changes)
+        if self.store is not None:
+            self.store.save(self.latch)
 
     # -- outputs ------------------------------------------------------------------------
     def next_command(self) -> ArmCommand | None:

@@ -126,15 +126,20 @@ class Supervisor:
     estop_by: str = ""
     estop_reason: str = ""
 
-    def input_arrived(self, now: float, valid_until: float | None = None) -> bool:
+    def input_arrived(
+        self, now: float, valid_until: float | None = None, sensed_at: float | None = None
+    ) -> bool:
         """A fresh input; False (and ignored) while the e-stop is latched.
 
-        `valid_until` extends the watchdog for an input that stays valid (a twin target
-        until its expiry); the silence is counted from then.
+        The silence is counted from when the input was sensed (`sensed_at`, on this clock),
+        not from when it arrived: a late sample does not buy the arm time. `valid_until`
+        extends the watchdog for an input that stays valid (a twin target until its expiry).
         """
         if self.estop:
             return False
-        self.last_input_s = max(now, valid_until or now)
+        base = now if sensed_at is None else min(now, sensed_at)
+        last = max(base, valid_until) if valid_until is not None else base
+        self.last_input_s = last if self.last_input_s is None else max(self.last_input_s, last)
         return True
 
     def phase(self, now: float) -> Phase:

@@ -1,8 +1,10 @@
-"""The arm commander's body: bus handlers, the control tick and the state publisher.
+"""The arm commander's body: bus handlers, the control loop and the state publisher.
 
-Inputs set goals and trigger a command at once (so a glove sample's frame leaves without
-waiting for a tick); a tick at the control period sends the watchdog's holds, the slow move
-to the safe pose and the twin targets' remaining steps.
+Handlers only change the commander's state and wake the control loop; they never wait on
+the network or the board, so an e-stop is taken in while a frame is being written. The
+control loop sends a command as soon as it is woken (a glove sample's frame leaves without
+waiting for a tick) and at least every control period (the watchdog's holds, the slow move
+to the safe pose, the twin targets' remaining steps). Publishing never waits either.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from services.arm_commander import metrics
 from services.arm_commander.commander import Commander
 from services.arm_commander.config import ArmConfig
 from services.arm_commander.drivers import ArmDriver, ServoModelDriver
+from services.arm_commander.latch_store import LatchStore
 from services.arm_commander.serial_link import HardwareRefused, SerialDriver
 from services.arm_commander.settings import ArmSettings
 from shared.logs import event
@@ -56,44 +59,59 @@ class ArmService:
             driver,
             default_mode=settings.default_mode,
             glove=settings.glove,
+            store=LatchStore(settings.state_dir, bus.site, settings.arm),
+            max_age_s=bus.settings.max_age_ms / 1e3,
+            max_gloves=settings.max_gloves,
         )
         self._lock = asyncio.Lock()
+        self._wake = asyncio.Event()
+        self._force_state = False
         self._last_status: ArmStatus | None = None
         self.commands_published = 0
 
     def register(self) -> None:
-        self.bus.subscribe(
-            GLOVE_SAMPLE,
-            self.on_sample,
-            **({"glove": self.settings.glove} if self.settings.glove else {}),
-        )
+        if self.settings.glove:
+            self.bus.subscribe(GLOVE_SAMPLE, self.on_sample, glove=self.settings.glove)
+        else:
+            self.bus.subscribe(GLOVE_SAMPLE, self.on_sample)
         self.bus.subscribe(TWIN_ARM_TARGET, self.on_target)
         self.bus.subscribe(TWIN_MODE, self.on_mode)
         self.bus.subscribe(ARM_ESTOP, self.on_estop, arm=self.settings.arm)
+        self.bus.on_connect(self.reassert)
 
-    # -- handlers -----------------------------------------------------------------------
+    # -- handlers: state changes only, never a wait ------------------------------------
     async def on_sample(self, s: GloveSample, _params: Mapping[str, str]) -> None:
         if self.c.on_sample(s, now_ns()):
-            await self.step()
+            self._wake.set()
 
     async def on_target(self, t: ArmTarget, _params: Mapping[str, str]) -> None:
         reply = self.c.on_target(t, now_ns())
         if reply is None:
             return
-        await self.bus.publish(ARM_REPLY, reply, arm=self.settings.arm)
+        self.bus.publish_soon(ARM_REPLY, reply, arm=self.settings.arm)
         if reply.outcome != "rejected":
-            await self.step()
+            self._wake.set()
         else:
             event(log, logging.INFO, "target_rejected", id=t.correlation_id, reason=reply.reason)
 
     async def on_mode(self, m: TwinMode, _params: Mapping[str, str]) -> None:
-        if self.c.on_mode(m.mode):
-            await self.publish_state_if_changed(force=True)
+        if self.c.on_mode(m):
+            self._force_state = True
+            self._wake.set()
 
     async def on_estop(self, e: EStop, _params: Mapping[str, str]) -> None:
         if self.c.on_estop(e):
-            await self.step()
-            await self.publish_state_if_changed(force=True)
+            self._force_state = True
+            self._wake.set()
+
+    async def reassert(self) -> None:
+        """After every connect: an engaged latch goes back on the bus (the broker may have
+        lost it), and the state is published at once."""
+        msg = self.c.estop_message()
+        if msg is not None:
+            await self.bus.publish(ARM_ESTOP, msg, arm=self.c.arm)
+            event(log, logging.WARNING, "estop_reasserted", arm=self.c.arm, by=msg.by)
+        await self.publish_state()
 
     # -- output -------------------------------------------------------------------------
     async def step(self) -> None:
@@ -121,11 +139,12 @@ class ArmService:
         await self.publish_state_if_changed()
 
     async def _publish_command(self, cmd: ArmCommand) -> None:
-        if await self.bus.publish(ARM_COMMAND, cmd, arm=self.c.arm):
+        if self.bus.publish_soon(ARM_COMMAND, cmd, arm=self.c.arm):
             self.commands_published += 1
 
     async def publish_state_if_changed(self, *, force: bool = False) -> None:
         status, _ = self.c.status()
+        force, self._force_state = force or self._force_state, False
         if force or status != self._last_status:
             await self.publish_state()
 
@@ -143,20 +162,30 @@ class ArmService:
                 detail=state.detail,
             )
         self._last_status = state.status
-        await self.bus.publish(ARM_STATE, state, arm=self.c.arm)
+        self.bus.publish_soon(ARM_STATE, state, arm=self.c.arm)
 
     # -- loops --------------------------------------------------------------------------
-    async def tick_loop(self) -> None:
+    async def control_loop(self) -> None:
+        """Step when woken by an input, and at least every control period."""
         period = self.config.period_s
         loop = asyncio.get_running_loop()
-        t_next = loop.time()
+        t_next = loop.time() + period
         while True:
-            t_next += period
-            await asyncio.sleep(max(0.0, t_next - loop.time()))
-            if loop.time() - t_next > 5 * period:
-                t_next = loop.time()  # fell far behind (a loaded machine): do not burst
+            woken = False
+            timeout = max(0.0, t_next - loop.time())
+            try:
+                await asyncio.wait_for(self._wake.wait(), timeout)
+                woken = True
+            except TimeoutError:
+                pass
+            self._wake.clear()
+            now = loop.time()
+            if not woken:
+                t_next += period
+                if now - t_next > 5 * period:
+                    t_next = now + period  # fell far behind (a loaded machine): do not burst
             last = self.c.last_step_s
-            if last is None or self.c.clock() - last >= 0.75 * period:
+            if woken or last is None or self.c.clock() - last >= 0.75 * period:
                 await self.step()
             await self.publish_state_if_changed()
 
@@ -169,7 +198,7 @@ class ArmService:
         # No wait for the broker: the watchdog and the board link run without it.
         async with asyncio.TaskGroup() as tg:
             tasks: dict[str, Coroutine[Any, Any, None]] = {
-                "tick": self.tick_loop(),
+                "control": self.control_loop(),
                 "state": self.state_loop(),
             }
             if self.serial is not None:

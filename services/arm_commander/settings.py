@@ -32,6 +32,13 @@ class ArmSettings(ServiceSettings):
         description="mode until a retained twin/mode arrives (the default moves no hardware)",
     )
     state_rate_hz: Annotated[float, Field(gt=0, le=100)] = 20.0
+    state_dir: Path = Field(
+        Path.home() / ".local/state/greentwin",
+        description="where the e-stop latch and the mode survive restarts (one file per arm)",
+    )
+    max_gloves: Annotated[int, Field(ge=1, le=4096)] = Field(
+        64, description="gloves tracked at once (more are refused and counted)"
+    )
 
     @model_validator(mode="after")
     def _port_for_serial(self) -> Self:

@@ -99,6 +99,9 @@ def service_env(
         f"{prefix}MQTT_PASSWORD": broker.passwords[user],
         f"{prefix}LOG_FORMAT": "json",
         f"{prefix}METRICS_PORT": "0",
+        # Samples older than this are never acted on; the cloud preset's link alone is
+        # longer than the edge's 100 ms (docs/decisions.md, "age limit").
+        "GREENTWIN_MQTT_MAX_AGE_MS": "100" if cfg.scenario == "edge" else "400",
     }
     run = cfg.out / "run"
     own: dict[str, dict[str, str]] = {
@@ -118,6 +121,7 @@ def service_env(
             "GREENTWIN_PROBE_OBSERVE": "false",
             "GREENTWIN_PROBE_CLIENT_ID": "latency_probe-edge",
         },
+        "arm_commander": {"GREENTWIN_ARM_STATE_DIR": str(run / "arm_state")},
         "predictor": {"GREENTWIN_PREDICTOR_LINK": cfg.scenario}
         | ({"GREENTWIN_PREDICTOR_MODEL": str(cfg.predictor_model)} if cfg.predictor_model else {}),
         "twin_state": {

@@ -76,9 +76,9 @@ class Probe:
     def register(self) -> None:
         self.sync.register()
         if self.s.observe:
-            self.bus.subscribe(GLOVE_SAMPLE, self.on_sample)
-            self.bus.subscribe(GLOVE_PREDICTED, self.on_prediction)
-            self.bus.subscribe(TWIN_STATE, self.on_twin)
+            self.bus.subscribe(GLOVE_SAMPLE, self.on_sample, observe=True)
+            self.bus.subscribe(GLOVE_PREDICTED, self.on_prediction, observe=True)
+            self.bus.subscribe(TWIN_STATE, self.on_twin, observe=True)
             self.bus.subscribe(STATUS, self.on_status)
 
     # -- observations -----------------------------------------------------------------------
@@ -244,11 +244,14 @@ class Probe:
         return [twin_update_ms(twin_t_ns, sample_rx_ns, clock_of=self.clock_of)]
 
     async def on_status(self, status: ServiceStatus, params: Mapping[str, str]) -> None:
-        client = params.get("service", status.service)
+        # Keyed by the topic (user and instance, bound to the credential by the ACL).
+        client = f"{params['service']}/{params['instance']}"
+        if client not in self._status and len(self._status) >= 1024:
+            return  # bounded: a flood of made-up instances is not remembered
         before = self._status.get(client)
         self._status[client] = status.state
         if before == "offline" and status.state == "online":
-            metrics.PEER_RECONNECTS.labels(client.split("-")[0]).inc()
+            metrics.PEER_RECONNECTS.labels(params["service"]).inc()
 
     def _reject(self, topic: str, reason: str, **fields: object) -> None:
         metrics.REJECTED.labels(topic, reason).inc()

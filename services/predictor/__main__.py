@@ -37,8 +37,8 @@ def main(argv: list[str] | None = None) -> int:
         overrides["online"] = True
     settings = PredictorSettings(**overrides)  # type: ignore[arg-type]
     i, n = settings.shard_pair()
-    if n > 1 and settings.client_id is None:
-        settings = settings.model_copy(update={"client_id": f"predictor-{i}of{n}"})
+    if n > 1 and settings.instance == "main":
+        settings = settings.model_copy(update={"instance": f"{i}of{n}"})
     if not settings.model.is_file():
         print(f"predictor: no model file at {settings.model}", file=sys.stderr)
         return 2

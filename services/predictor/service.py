@@ -45,7 +45,8 @@ class Predictor:
         self.bus = bus
         self.settings = settings
         self.book = book
-        self.name = bus.client_id
+        # Metric label: stable across restarts (the client id is random per process).
+        self.name = bus.identity if bus.instance == "main" else f"{bus.identity}-{bus.instance}"
         self.shard, self.n_shards = settings.shard_pair()
         self.windows: dict[str, GloveWindow] = {}
         self.pending: dict[str, _Pending] = {}

@@ -89,7 +89,12 @@ def plan(cfg: StackConfig) -> list[Proc]:
             "GREENTWIN_GLOVE_GLOVE": cfg.glove,
         },
         "predictor": {},
-        "arm_commander": {"GREENTWIN_ARM_ARM": cfg.arm, "GREENTWIN_ARM_DRIVER": "servo_model"},
+        "arm_commander": {
+            "GREENTWIN_ARM_ARM": cfg.arm,
+            "GREENTWIN_ARM_DRIVER": "servo_model",
+            # The e-stop latch survives restarts of the commander within this stack.
+            "GREENTWIN_ARM_STATE_DIR": str(cfg.run_dir / "arm_state"),
+        },
         "twin_state": {
             "GREENTWIN_TWIN_HTTP_HOST": "127.0.0.1",
             "GREENTWIN_TWIN_HTTP_PORT": str(cfg.twin_port),

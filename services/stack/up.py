@@ -51,16 +51,14 @@ async def wait_online(
             say(f"✗ {msg.service} offline")
 
     bus.subscribe(STATUS, on_status)
-    task = asyncio.create_task(bus.run(), name="up.status")
     deadline = time.monotonic() + timeout_s
-    while set(names) - online and time.monotonic() < deadline and not failed():
-        seen.clear()
-        try:
-            await asyncio.wait_for(seen.wait(), min(1.0, max(0.1, deadline - time.monotonic())))
-        except TimeoutError:
-            continue
-    task.cancel()
-    await asyncio.gather(task, return_exceptions=True)
+    async with bus:
+        while set(names) - online and time.monotonic() < deadline and not failed():
+            seen.clear()
+            try:
+                await asyncio.wait_for(seen.wait(), min(1.0, max(0.1, deadline - time.monotonic())))
+            except TimeoutError:
+                continue
     return online
 
 

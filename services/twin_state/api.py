@@ -125,8 +125,13 @@ def create_app(
         svc.register()
         app.state.svc = svc
         app.state.bus = bus
+
+        async def hold_session() -> None:
+            async with bus:
+                await asyncio.Future()  # until the lifespan ends (or the session fails)
+
         tasks = [
-            asyncio.create_task(bus.run(), name="twin_state.mqtt"),
+            asyncio.create_task(hold_session(), name="twin_state.mqtt"),
             asyncio.create_task(svc.run(), name="twin_state.body"),
         ]
         if settings.serial_port:

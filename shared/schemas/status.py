@@ -10,6 +10,7 @@ from shared.schemas._base import SCHEMA_VERSION, Ident, Message, TimestampNs
 class ServiceStatus(Message):
     v: Literal[1] = SCHEMA_VERSION
     service: Ident
+    instance: Ident = "main"
     state: Literal["online", "offline"]
     t_ns: TimestampNs
     version: str = ""

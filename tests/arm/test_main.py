@@ -30,8 +30,8 @@ async def test_the_module_runs_standalone_and_stops_cleanly(
     status: Inbox = Inbox()  # type: ignore[type-arg]
 
     def setup(b: object) -> None:
-        b.subscribe(ARM_STATE, states)  # type: ignore[attr-defined]
-        b.subscribe(ARM_COMMAND, cmds)  # type: ignore[attr-defined]
+        b.subscribe(ARM_STATE, states, observe=True)  # type: ignore[attr-defined]
+        b.subscribe(ARM_COMMAND, cmds, observe=True)  # type: ignore[attr-defined]
         b.subscribe(STATUS, status, service="arm_commander")  # type: ignore[attr-defined]
 
     await make_bus("watcher", setup=setup)

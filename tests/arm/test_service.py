@@ -71,8 +71,8 @@ async def watch(make_bus: BusFactory) -> tuple[Inbox[ArmCommand], Inbox[ArmState
     replies: Inbox[ArmReply] = Inbox()
 
     def setup(b: object) -> None:
-        b.subscribe(ARM_COMMAND, cmds)  # type: ignore[attr-defined]
-        b.subscribe(ARM_STATE, states)  # type: ignore[attr-defined]
+        b.subscribe(ARM_COMMAND, cmds, observe=True)  # type: ignore[attr-defined]
+        b.subscribe(ARM_STATE, states, observe=True)  # type: ignore[attr-defined]
         b.subscribe(ARM_REPLY, replies)  # type: ignore[attr-defined]
 
     await make_bus("watcher", setup=setup)

@@ -110,7 +110,9 @@ async def test_calibrate_then_the_service_applies_the_profile(
     # the round trip: the service with user=alice publishes angles from her profile
     glove2 = PtyGlove(tmp_path / "glove2")
     inbox = Inbox()
-    await make_bus("watcher", user="predictor", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox))
+    await make_bus(
+        "watcher", user="predictor", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox, observe=True)
+    )
     bus = await make_bus(f"glove_ingest-cal{site}", user="glove_ingest")
     settings = GloveSettings(
         source="serial",

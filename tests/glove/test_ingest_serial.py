@@ -67,7 +67,10 @@ def frame_bytes(seq: int) -> bytes:
 async def subscriber(make_bus: BusFactory, broker: MosquittoBroker | None = None) -> Inbox:
     inbox = Inbox()
     await make_bus(
-        "watcher", user="predictor", broker=broker, setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox)
+        "watcher",
+        user="predictor",
+        broker=broker,
+        setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox, observe=True),
     )
     return inbox
 

@@ -28,7 +28,9 @@ TAKE = ROOT / "tests" / "fixtures" / "asl_small" / "001" / "hello_seg00.csv"
 @contextlib.asynccontextmanager
 async def running(make_bus: BusFactory, s: GloveSettings) -> AsyncIterator[Inbox]:
     inbox = Inbox()
-    await make_bus("watcher", user="predictor", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox))
+    await make_bus(
+        "watcher", user="predictor", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox, observe=True)
+    )
     bus = await make_bus(f"glove_ingest-{s.glove}", user="glove_ingest")
     task = asyncio.create_task(run(bus, s), name="glove_ingest-under-test")
     try:

@@ -44,7 +44,9 @@ async def test_firmware_to_subscriber_at_50_hz_with_the_trajectorys_angles(
     served_log = tmp_path / "served.log"
 
     inbox = Inbox()
-    await make_bus("watcher", user="predictor", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox))
+    await make_bus(
+        "watcher", user="predictor", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox, observe=True)
+    )
     env = dict(
         os.environ,
         GREENTWIN_MQTT_HOST=mosquitto.host,

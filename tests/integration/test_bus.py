@@ -51,7 +51,9 @@ def value(counter: object, **labels: str) -> float:
 
 async def test_typed_round_trip(make_bus: BusFactory) -> None:
     inbox = Inbox()
-    await make_bus("sub", user="predictor", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox))
+    await make_bus(
+        "sub", user="predictor", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox, observe=True)
+    )
     pub = await make_bus("pub", user="glove_ingest")
     sent = sample(7)
     assert await pub.publish(GLOVE_SAMPLE, sent, glove="g1")
@@ -71,7 +73,7 @@ async def test_malformed_payloads_are_counted_and_good_ones_all_arrive(
 ) -> None:
     inbox = Inbox()
     service = f"victim-{site}"
-    sub = await make_bus(service, setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox))
+    sub = await make_bus(service, setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox, observe=True))
     pub = await make_bus("attacker")
     bad_payloads = [
         b"not json at all",
@@ -111,7 +113,7 @@ async def test_a_raising_handler_does_not_stop_the_loop(make_bus: BusFactory, si
             raise RuntimeError("boom")
 
     service = f"fragile-{site}"
-    await make_bus(service, setup=lambda b: b.subscribe(GLOVE_SAMPLE, handler))
+    await make_bus(service, setup=lambda b: b.subscribe(GLOVE_SAMPLE, handler, observe=True))
     pub = await make_bus("pub")
     for i in range(3):
         await pub.publish(GLOVE_SAMPLE, sample(i), glove="g1")
@@ -128,7 +130,9 @@ async def test_broker_killed_mid_stream_client_reconnects_and_resubscribes(
     inbox = Inbox()
     service = f"survivor-{site}"
     sub = await make_bus(
-        service, broker=private_broker, setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox)
+        service,
+        broker=private_broker,
+        setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox, observe=True),
     )
     pub = await make_bus("pub", broker=private_broker)
     for i in range(5):
@@ -157,7 +161,7 @@ async def test_acl_a_glove_cannot_publish_an_arm_command(make_bus: BusFactory) -
     async def on_command(msg: ArmCommand, params: Mapping[str, str]) -> None:
         commands.append(msg)
 
-    await make_bus("watcher", setup=lambda b: b.subscribe(ARM_COMMAND, on_command))
+    await make_bus("watcher", setup=lambda b: b.subscribe(ARM_COMMAND, on_command, observe=True))
     glove = await make_bus("g1", user="g1", password="g1-pass")
     arm = await make_bus("arm", user="arm_commander")
     joints = ArmJoints(base=0, shoulder=10, elbow=20, wrist_pitch=0, wrist_roll=0, gripper=5)
@@ -179,7 +183,7 @@ async def test_acl_a_glove_cannot_publish_an_arm_command(make_bus: BusFactory) -
 
 async def test_acl_a_glove_publishes_only_its_own_samples(make_bus: BusFactory) -> None:
     inbox = Inbox()
-    await make_bus("watcher", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox))
+    await make_bus("watcher", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox, observe=True))
     glove = await make_bus("g1", user="g1", password="g1-pass")
     await glove.publish(GLOVE_SAMPLE, sample(1, glove="g2"), glove="g2")
     await glove.publish(GLOVE_SAMPLE, sample(2, glove="g1"), glove="g1")
@@ -192,8 +196,13 @@ async def test_wrong_password_stops_with_a_clear_error(
     mosquitto: MosquittoBroker, site: str
 ) -> None:
     bus = Bus("intruder", bus_settings(mosquitto, site), username="predictor", password="nope")
+
+    async def hold() -> None:
+        async with bus:
+            await asyncio.sleep(30)
+
     with pytest.raises(AuthRefused) as err:
-        await asyncio.wait_for(bus.run(), 5)
+        await asyncio.wait_for(hold(), 5)
     assert "refused" in str(err.value)
     assert err.value.port == mosquitto.port
 
@@ -205,7 +214,10 @@ from shared.settings import BusSettings
 host, port, site, user, password, cid = sys.argv[1:]
 bus = Bus("victim", BusSettings(host=host, port=int(port), site=site),
           username=user, password=password, client_id=cid)
-asyncio.run(bus.run())
+async def main():
+    async with bus:
+        await asyncio.Future()
+asyncio.run(main())
 """
 
 
@@ -225,17 +237,18 @@ async def test_status_online_then_last_will_offline(
         mosquitto.host,
         str(mosquitto.port),
         site,
-        "greentwin_admin",
-        mosquitto.passwords["greentwin_admin"],
+        "predictor",
+        mosquitto.passwords["predictor"],
         "victim-1",
     )
     try:
         async with asyncio.timeout(10):
-            while not any(s.service == "victim-1" and s.state == "online" for s in statuses):
+            # The status topic is the user's (the ACL ties it to the credential), not the id's.
+            while not any(s.service == "predictor" and s.state == "online" for s in statuses):
                 await asyncio.sleep(0.02)
         child.kill()  # no DISCONNECT: the broker must publish the will
         async with asyncio.timeout(10):
-            while not any(s.service == "victim-1" and s.state == "offline" for s in statuses):
+            while not any(s.service == "predictor" and s.state == "offline" for s in statuses):
                 await asyncio.sleep(0.02)
     finally:
         if child.returncode is None:

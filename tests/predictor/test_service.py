@@ -51,7 +51,7 @@ def sample(glove: str, seq: int, i: int | None = None, user: str | None = None) 
     return GloveSample(
         glove=glove,
         seq=seq,
-        t_sense_ns=1_000_000_000_000 + seq * 20_000_000,
+        t_sense_ns=now_ns(),
         hand=HandAngles.from_array(row),
         source="replay",
         user=user,
@@ -85,7 +85,7 @@ async def test_predictions_carry_horizon_target_hops_and_follow_the_probe(
     make_bus: BusFactory, tiny_model_path: Path
 ) -> None:
     inbox = Inbox()
-    await make_bus("watch", setup=lambda b: b.subscribe(GLOVE_PREDICTED, inbox))
+    await make_bus("watch", setup=lambda b: b.subscribe(GLOVE_PREDICTED, inbox, observe=True))
     p, task = await start_predictor(make_bus, tiny_model_path)
     pub = await make_bus("ingest", user="glove_ingest")
     probe = await make_bus("probe", user="latency_probe")
@@ -128,7 +128,7 @@ async def test_gaps_and_out_of_order_are_counted_not_interpolated(
     make_bus: BusFactory, tiny_model_path: Path, site: str
 ) -> None:
     inbox = Inbox()
-    await make_bus("watch", setup=lambda b: b.subscribe(GLOVE_PREDICTED, inbox))
+    await make_bus("watch", setup=lambda b: b.subscribe(GLOVE_PREDICTED, inbox, observe=True))
     p, task = await start_predictor(make_bus, tiny_model_path)
     pub = await make_bus("ingest", user="glove_ingest")
 
@@ -161,7 +161,7 @@ async def test_per_user_model_is_used_when_present(
     m.name = "ddpg-alice"
     m.save(users / "alice.pt")
     inbox = Inbox()
-    await make_bus("watch", setup=lambda b: b.subscribe(GLOVE_PREDICTED, inbox))
+    await make_bus("watch", setup=lambda b: b.subscribe(GLOVE_PREDICTED, inbox, observe=True))
     _, task = await start_predictor(make_bus, tiny_model_path, models_dir=users)
     pub = await make_bus("ingest", user="glove_ingest")
     try:
@@ -201,14 +201,14 @@ async def test_two_shard_processes_split_gloves_none_lost_or_doubled(
     tmp_path: Path,
 ) -> None:
     inbox = Inbox()
-    await make_bus("watch", setup=lambda b: b.subscribe(GLOVE_PREDICTED, inbox))
+    await make_bus("watch", setup=lambda b: b.subscribe(GLOVE_PREDICTED, inbox, observe=True))
     logs = [tmp_path / f"shard{i}.log" for i in range(2)]
     procs = [_spawn(mosquitto, site, tiny_model_path, f"{i}/2", logs[i]) for i in range(2)]
     try:
         status_seen: set[str] = set()
 
         async def on_status(msg: object, params: Mapping[str, str]) -> None:
-            status_seen.add(params["service"])
+            status_seen.add(f"{params['service']}-{params['instance']}")
 
         from shared.topics import STATUS
 
@@ -243,4 +243,4 @@ async def test_two_shard_processes_split_gloves_none_lost_or_doubled(
         assert proc.returncode == 0, log.read_text()[-2000:]
     for i, log in enumerate(logs):
         text = log.read_text()
-        assert f'"client_id": "predictor-{i}of2"' in text and '"predictor_ready"' in text
+        assert f'"instance": "{i}of2"' in text and '"predictor_ready"' in text

@@ -111,7 +111,7 @@ async def test_offset_and_drift_of_a_remote_peer_behind_the_edge_link(
             estimates.append(est)
 
         watcher = harness.bus("predictor", "predictor")
-        watcher.subscribe(PROBE_ESTIMATE, on_estimate)
+        watcher.subscribe(PROBE_ESTIMATE, on_estimate, observe=True)
         harness.start(watcher.run, "watcher.bus")
         for b in (server_bus, edge_bus, glove_bus, watcher):
             await b.wait_connected(10)
@@ -271,7 +271,10 @@ async def test_lost_late_rejected_and_peer_reconnects_are_counted(harness: Harne
     svc = f"svc{uuid.uuid4().hex[:6]}"
     for state in ("online", "offline", "online"):
         await pub.publish(
-            STATUS, ServiceStatus(service=svc, state=state, t_ns=now_ns()), service=svc
+            STATUS,
+            ServiceStatus(service=svc, state=state, t_ns=now_ns()),
+            service=svc,
+            instance="main",
         )
         await asyncio.sleep(0.05)
     deadline = asyncio.get_running_loop().time() + 10

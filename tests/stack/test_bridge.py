@@ -51,7 +51,7 @@ async def test_samples_up_arm_targets_down(
         "twin_state",
         user="twin_state",
         broker=cloud,
-        setup=lambda b: b.subscribe(GLOVE_SAMPLE, on_sample),
+        setup=lambda b: b.subscribe(GLOVE_SAMPLE, on_sample, observe=True),
     )
     await make_bus(
         "arm_commander",
@@ -121,7 +121,7 @@ async def test_topics_outside_the_bridge_stay_at_the_edge(
         "twin_state",
         user="twin_state",
         broker=cloud,
-        setup=lambda b: b.subscribe(TWIN_STATE, on_state),
+        setup=lambda b: b.subscribe(TWIN_STATE, on_state, observe=True),
     )
     # twin/state only flows cloud → edge; one published at the edge must not go up.
     admin = await make_bus("admin", broker=edge)

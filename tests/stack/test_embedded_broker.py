@@ -36,7 +36,7 @@ async def test_typed_round_trip_retained_and_bad_input(embedded: EmbeddedBroker,
 
     pub = Bus("pub", settings, client_id=f"pub-{site}")
     sub = Bus("sub", settings, client_id=f"sub-{site}")
-    sub.subscribe(GLOVE_SAMPLE, inbox)
+    sub.subscribe(GLOVE_SAMPLE, inbox, observe=True)
     sub.subscribe(TWIN_MODE, inbox)
     tasks = [asyncio.create_task(pub.run())]
     try:

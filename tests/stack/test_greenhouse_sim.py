@@ -53,7 +53,9 @@ async def test_publishes_telemetry_and_obeys_commands(make_bus: BusFactory) -> N
     async def on_telemetry(msg: GreenhouseTelemetry, params: Mapping[str, str]) -> None:
         seen.append(msg)
 
-    await make_bus("observer", setup=lambda b: b.subscribe(GREENHOUSE_TELEMETRY, on_telemetry))
+    await make_bus(
+        "observer", setup=lambda b: b.subscribe(GREENHOUSE_TELEMETRY, on_telemetry, observe=True)
+    )
     settings = GreenhouseSimSettings(nodes=2, period_s=0.05, seed=3)
     sim = await make_bus("greenhouse_sim", user="greenhouse_sim", wait=False)
     task = asyncio.create_task(body(sim, settings))

@@ -164,7 +164,7 @@ async def test_a_real_recording_moves_hand_and_arm_through_the_real_arm_commande
     async def on_command(msg: ArmCommand, params: Mapping[str, str]) -> None:
         commands.append(msg)
 
-    await make_bus("hw", setup=lambda b: b.subscribe(ARM_COMMAND, on_command))
+    await make_bus("hw", setup=lambda b: b.subscribe(ARM_COMMAND, on_command, observe=True))
     commander = await asyncio.create_subprocess_exec(
         sys.executable,
         "-m",

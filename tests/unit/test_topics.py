@@ -29,7 +29,7 @@ def test_invalid_levels_refused(bad: str) -> None:
     with pytest.raises(TopicError):
         GLOVE_SAMPLE.topic("gh1", glove=bad)
     with pytest.raises(TopicError):
-        STATUS.topic(bad, service="x")
+        STATUS.topic(bad, service="x", instance="main")
 
 
 def test_missing_parameter_refused() -> None:
