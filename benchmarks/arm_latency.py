@@ -25,7 +25,7 @@ import numpy as np
 from services.arm_commander.service import ArmService
 from services.arm_commander.settings import ArmSettings
 from shared.broker import MosquittoBroker
-from shared.mqtt import Bus
+from shared.mqtt import Bus, hold
 from shared.schemas import ArmCommand, GloveSample, HandAngles, Hop, TwinMode, now_ns
 from shared.settings import BusSettings
 from shared.topics import ARM_COMMAND, GLOVE_SAMPLE, TWIN_MODE
@@ -77,10 +77,10 @@ async def run_mode(mode: str, n: int, broker: MosquittoBroker, tmp: Path) -> dic
     watch = bus("watch", "greentwin_admin")
     watch.subscribe(ARM_COMMAND, on_cmd, observe=True)
     twin, glove = bus("twin_state", "twin_state"), bus("glove_ingest", "glove_ingest")
-    tasks = [asyncio.create_task(b.run()) for b in (arm_bus, watch, twin, glove)]
+    tasks = [asyncio.create_task(hold(b)) for b in (arm_bus, watch, twin, glove)]
     for b in (arm_bus, watch, twin, glove):
         await b.wait_connected(10)
-    tasks.append(asyncio.create_task(svc.run()))
+    tasks.append(asyncio.create_task(hold(svc)))
     await twin.publish(
         TWIN_MODE, TwinMode(mode="Real2Digital", version=1, t_ns=now_ns(), by="bench")
     )

@@ -19,7 +19,7 @@ import numpy as np
 from services.arm_commander.service import ArmService
 from services.arm_commander.settings import ArmSettings
 from shared.broker import MosquittoBroker
-from shared.mqtt import Bus
+from shared.mqtt import Bus, hold
 from shared.schemas import ArmCommand, ArmState, EStop, GloveSample, HandAngles, TwinMode, now_ns
 from shared.settings import BusSettings
 from shared.topics import ARM_COMMAND, ARM_ESTOP, ARM_STATE, GLOVE_SAMPLE, TWIN_MODE
@@ -66,10 +66,10 @@ async def run(broker: MosquittoBroker, trials: int) -> None:
         bus("op", "operator"),
     )
     buses = (arm_bus, watch, twin, glove, op)
-    tasks = [asyncio.create_task(b.run()) for b in buses]
+    tasks = [asyncio.create_task(hold(b)) for b in buses]
     for b in buses:
         await b.wait_connected(10)
-    tasks.append(asyncio.create_task(svc.run()))
+    tasks.append(asyncio.create_task(hold(svc)))
     await twin.publish(TWIN_MODE, TwinMode(mode="Real2Digital", version=1, t_ns=now_ns(), by="b"))
     await asyncio.sleep(0.5)
     hand = HandAngles(thumb=20, index=20, middle=20, ring=20, little=20, palm_x=10, palm_y=20)

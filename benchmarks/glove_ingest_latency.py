@@ -29,7 +29,7 @@ import numpy as np
 from services.glove_ingest import frames
 from services.glove_ingest.synthetic import synthetic_frame
 from shared.broker import MosquittoBroker
-from shared.mqtt import Bus
+from shared.mqtt import Bus, hold
 from shared.schemas import GloveSample, HandAngles, now_ns
 from shared.settings import BusSettings
 from shared.topics import GLOVE_SAMPLE
@@ -59,7 +59,7 @@ async def bus_for(broker: MosquittoBroker, site: str, user: str, setup: object =
     )
     if setup is not None:
         setup(bus)  # type: ignore[operator]
-    TASKS.append(asyncio.get_running_loop().create_task(bus.run()))
+    TASKS.append(asyncio.get_running_loop().create_task(hold(bus)))
     await bus.wait_connected(10)
     return bus
 

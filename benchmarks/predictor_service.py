@@ -26,7 +26,7 @@ import numpy as np
 
 from services.predictor.settings import DEFAULT_MODEL
 from shared.broker import MosquittoBroker
-from shared.mqtt import Bus
+from shared.mqtt import Bus, hold
 from shared.recordings import load_recordings
 from shared.schemas import GloveSample, HandAngles, Prediction, ServiceStatus, now_ns
 from shared.settings import BusSettings
@@ -69,7 +69,7 @@ async def publish_loop(host: str, port: int, password: str, gloves: int, seconds
     subscriber that measures."""
     settings = BusSettings(host=host, port=port, site="bench")
     pub = Bus("bench-pub", settings, username="glove_ingest", password=password)
-    task = asyncio.create_task(pub.run())
+    task = asyncio.create_task(hold(pub))
     await pub.wait_connected()
     t0 = time.monotonic()
     tick = 0
@@ -124,7 +124,7 @@ async def drive(
     sub = Bus("bench-sub", settings, username="greentwin_admin", password=pw["greentwin_admin"])
     sub.subscribe(GLOVE_PREDICTED, on_pred, observe=True)
     sub.subscribe(STATUS, on_status)
-    task = asyncio.create_task(sub.run())
+    task = asyncio.create_task(hold(sub))
     await sub.wait_connected()
     await asyncio.wait_for(all_online.wait(), 60)
     await asyncio.sleep(0.5)

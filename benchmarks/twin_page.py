@@ -43,7 +43,7 @@ async def main() -> None:
     args = ap.parse_args()
     with stack() as st:
         pub = st.bus("bench-glove", "glove_ingest")
-        pub_task = asyncio.create_task(pub.run())
+        pub_task = asyncio.create_task(hold(pub))
         await pub.wait_connected()
         async with async_playwright() as p:
             browser = await p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)

@@ -22,6 +22,7 @@ import websockets
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from twin_harness import VIEWER, Stack, pct, publish_samples, stack
 
+from shared.mqtt import hold
 from shared.schemas import GloveSample, TwinState, now_ns
 from shared.topics import GLOVE_SAMPLE, TWIN_STATE
 
@@ -70,7 +71,7 @@ async def run_ws(st: Stack, clients: int, seconds: float) -> tuple[list[Latencie
     ]
     await asyncio.wait_for(asyncio.gather(*(r.wait() for r in readies)), 30)
     pub = st.bus("bench-glove", "glove_ingest")
-    pub_task = asyncio.create_task(pub.run())
+    pub_task = asyncio.create_task(hold(pub))
     await pub.wait_connected()
     await asyncio.sleep(0.5)
     n = int(seconds * 50)
@@ -100,7 +101,7 @@ async def run_mqtt(st: Stack, seconds: float, which: str) -> tuple[Latencies, in
     else:
         sub.subscribe(TWIN_STATE, on_state, observe=True)
     pub = st.bus("bench-glove", "glove_ingest")
-    tasks = [asyncio.create_task(sub.run()), asyncio.create_task(pub.run())]
+    tasks = [asyncio.create_task(hold(sub)), asyncio.create_task(hold(pub))]
     await sub.wait_connected()
     await pub.wait_connected()
     await asyncio.sleep(0.5)

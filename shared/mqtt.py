@@ -202,10 +202,10 @@ class Bus:
     ) -> None:
         task = self._task
         assert task is not None
-        if not task.done():
+        while not task.done():
+            # Again if need be: Python 3.11's wait_for can swallow a cancel (see below).
             task.cancel()
-        with contextlib.suppress(asyncio.CancelledError):
-            await task
+            await asyncio.wait({task}, timeout=2.0)
         for t in list(self._inflight):
             t.cancel()
         if self._failed and task.exception() is not None:
@@ -229,6 +229,7 @@ class Bus:
         """Connect, subscribe and dispatch until cancelled, reconnecting with backoff."""
         attempt = 0
         while True:
+            _raise_if_cancelling()
             sessions_before = self.sessions
             try:
                 await self._session()
@@ -248,6 +249,7 @@ class Bus:
             )
             attempt += 1
             event(log, logging.INFO, "mqtt_reconnect_in", delay_s=round(delay, 3))
+            _raise_if_cancelling()
             await asyncio.sleep(delay)
 
     def _new_inbox(self) -> Inbox:
@@ -495,3 +497,10 @@ def _first_error(exc: ValidationError) -> str:
     err = exc.errors()[0]
     loc = ".".join(str(p) for p in err["loc"])
     return f"{loc}: {err['msg']}"[:200]
+
+
+async def hold(bus: Bus) -> None:
+    """Keep `bus`'s session until cancelled: for a bus that lives in a task of its own
+    (tests, benchmarks); the session is still the one `async with`."""
+    async with bus:
+        await asyncio.Future()

@@ -237,7 +237,7 @@ PROBE_ECHO = TopicSpec(
     "latency_probe",
     "The peer's echo (t1, t2, t3).",
     lane="control",
-    identity=(("peer", "peer"),),
+    identity=(("peer", "origin"),),
 )
 PROBE_ESTIMATE = TopicSpec(
     "probe_estimate",

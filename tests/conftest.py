@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import uuid
 from collections.abc import AsyncIterator, Awaitable, Callable, Iterator
 from pathlib import Path
@@ -15,6 +16,36 @@ from shared.mqtt import Bus
 from shared.settings import BusSettings
 
 BusFactory = Callable[..., Awaitable[Bus]]
+
+
+# CI sets GREENTWIN_REQUIRE=all: then a test that would skip because a real component (a
+# broker, Chromium, simavr, Prometheus, Node-RED, PostgreSQL, Docker) is missing fails instead,
+# so a machine without them cannot pass green. Locally, missing parts skip as usual.
+REQUIRE_ALL = os.environ.get("GREENTWIN_REQUIRE", "") == "all"
+
+
+def _required(reason: str) -> str:
+    return f"GREENTWIN_REQUIRE=all and a required component is missing: {reason}"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    outcome = yield
+    report: pytest.TestReport = outcome.get_result()  # type: ignore[attr-defined]
+    if REQUIRE_ALL and report.skipped and not hasattr(report, "wasxfail"):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.outcome = "failed"
+        report.longrepr = _required(str(reason))
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_make_collect_report(collector: pytest.Collector) -> Iterator[None]:
+    outcome = yield
+    report: pytest.CollectReport = outcome.get_result()  # type: ignore[attr-defined]
+    if REQUIRE_ALL and report.skipped:
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.outcome = "failed"
+        report.longrepr = _required(str(reason))
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:

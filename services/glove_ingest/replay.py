@@ -41,13 +41,20 @@ def steps(takes: Sequence[Take], *, loop: bool, period_ms: float = 20.0) -> Iter
 
 
 def sample_of(
-    glove: str, seq: int, t_sense_ns: int, angles: Sequence[float], rx_ns: int
+    glove: str,
+    seq: int,
+    t_sense_ns: int,
+    angles: Sequence[float],
+    rx_ns: int,
+    user: str | None = None,
 ) -> GloveSample:
+    """A replayed row; `user` names whose hand it is, so a per-user model can be picked."""
     return GloveSample(
         glove=glove,
         seq=seq,
         t_sense_ns=t_sense_ns,
         hand=HandAngles.from_array(angles),
+        user=user,
         source="replay",
         hops=(Hop(service=SERVICE, rx_ns=rx_ns, tx_ns=now_ns()),),
     )

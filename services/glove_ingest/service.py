@@ -50,7 +50,9 @@ def profile_of(settings: GloveSettings) -> CalibrationProfile | None:
 
 
 def builder_for(settings: GloveSettings, glove: str, source: Source) -> SampleBuilder:
-    return SampleBuilder(glove, source, profile_of(settings), settings.clock_window)
+    # A replay carries angles already: the user names whose they are, no profile is applied.
+    profile = None if source == "replay" else profile_of(settings)
+    return SampleBuilder(glove, source, profile, settings.clock_window)
 
 
 @functools.cache
@@ -143,7 +145,8 @@ async def run_replay(
                 ch = channels[i]
                 angles = rows[(seq + i * shift) % len(rows)] if i else step.angles
                 rx_ns = now_ns()
-                batch.append(ch.publish(sample_of(ch.glove, seq, t_sense_ns, angles, rx_ns), rx_ns))
+                s = sample_of(ch.glove, seq, t_sense_ns, angles, rx_ns, user=settings.user)
+                batch.append(ch.publish(s, rx_ns))
             await asyncio.gather(*batch)
     event(log, logging.INFO, "replay_finished", gloves=len(gloves), samples=seq + 1)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from prometheus_client import Counter, Gauge, Histogram
 
-from services.latency_probe.stages import StageDelay
+from services.latency_probe.stages import PROBE, SERVICE_STAGE, StageDelay
 
 MS_BUCKETS_S: tuple[float, ...] = tuple(
     ms / 1000.0
@@ -107,5 +107,24 @@ PEER_RECONNECTS = Counter(
 )
 
 
+UNKNOWN_HOPS = Counter(
+    "greentwin_probe_unknown_hops",
+    "Stage delays not charted because a hop named a service outside the known set.",
+    ["stage"],
+)
+
+
+_KNOWN = frozenset(SERVICE_STAGE) | {PROBE, "source", "arm_commander", "latency_probe"}
+
+
+def _known(service: str) -> bool:
+    return service in _KNOWN
+
+
 def observe(delay: StageDelay) -> None:
+    """Chart one stage delay. Label values come from a fixed set (the services' names), never
+    from a payload: a hop naming anything else is counted, not labelled."""
+    if not all(_known(part) for part in delay.link.split(">")):
+        UNKNOWN_HOPS.labels(delay.stage).inc()
+        return
     STAGE_DELAY.labels(delay.stage, delay.link).observe(max(delay.ms, 0.0) / 1000.0)

@@ -50,6 +50,7 @@ class Predictor:
         self.shard, self.n_shards = settings.shard_pair()
         self.windows: dict[str, GloveWindow] = {}
         self.pending: dict[str, _Pending] = {}
+        self._seen: dict[str, int] = {}  # glove → when it last sent a sample (ns)
         self.ready = asyncio.Event()
         self.horizon_ms = (
             settings.horizon_ms if settings.horizon_ms is not None else settings.default_horizon_ms
@@ -80,8 +81,12 @@ class Predictor:
             return
         win = self.windows.get(glove)
         if win is None:
+            if len(self.windows) >= self.settings.max_gloves and not self._evict_idle(rx):
+                pm.SAMPLES.labels(self.name, "too_many_gloves").inc()
+                return
             win = self.windows[glove] = GloveWindow(restart_gap=self.settings.restart_gap)
             pm.GLOVES.labels(self.name).set(len(self.windows))
+        self._seen[glove] = rx
         outcome = win.push(sample.seq, sample.t_sense_ns, sample.hand.as_array())
         pm.SAMPLES.labels(self.name, outcome.value).inc()
         if outcome in (Push.DUPLICATE, Push.OUT_OF_ORDER):
@@ -113,6 +118,16 @@ class Predictor:
             or len(self.pending) >= self.settings.max_batch
         ):
             await self.flush()
+
+    def _evict_idle(self, now: int) -> bool:
+        """Make room for a new glove by forgetting one silent for 30 s (bounded state)."""
+        glove, seen = min(self._seen.items(), key=lambda kv: kv[1], default=("", now))
+        if now - seen < 30_000_000_000:
+            return False
+        self.windows.pop(glove, None)
+        self._seen.pop(glove, None)
+        self.pending.pop(glove, None)
+        return True
 
     async def on_estimate(self, est: LatencyEstimate, params: Mapping[str, str]) -> None:
         if self.settings.horizon_ms is not None:

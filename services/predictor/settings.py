@@ -31,6 +31,11 @@ class PredictorSettings(ServiceSettings):
     default_horizon_ms: Annotated[float, Field(ge=0, le=2000)] = Field(
         20.0, description="horizon until the first latency estimate arrives"
     )
+    max_gloves: Annotated[int, Field(ge=1, le=100_000)] = Field(
+        1024,
+        description="gloves with a window at once; past it a new glove takes the place of one "
+        "silent for 30 s, else its samples are refused (counted)",
+    )
     shard: str = Field("0/1", description="i/n: this process serves gloves with hash % n == i")
     restart_gap: Annotated[int, Field(ge=1)] = Field(
         500, description="a seq this far below the newest means the glove restarted"

@@ -45,3 +45,8 @@ CORRECTION_DEG = Histogram(
     "RMS angle (deg) by which the real sample corrected the prediction made for its moment.",
     buckets=(0.1, 0.25, 0.5, 1, 2, 4, 8, 16, 32),
 )
+REFUSED_IDS = Counter(
+    "greentwin_twin_refused_ids",
+    "Messages of a glove or arm refused because the twin holds its maximum of them.",
+    ["kind"],
+)

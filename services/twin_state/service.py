@@ -16,7 +16,7 @@ from services.twin_state.events import EventLog
 from services.twin_state.hub import Hub, RateLimit
 from services.twin_state.settings import TwinSettings
 from services.twin_state.state import TwinModel
-from shared.logs import event
+from shared.logs import LogSampler, event
 from shared.mqtt import Bus
 from shared.schemas import (
     ArmJoints,
@@ -28,6 +28,7 @@ from shared.schemas import (
     LatencyEstimate,
     Mode,
     Prediction,
+    ServiceStatus,
     TwinMode,
     now_ns,
 )
@@ -38,6 +39,7 @@ from shared.topics import (
     GLOVE_PREDICTED,
     GLOVE_SAMPLE,
     PROBE_ESTIMATE,
+    STATUS,
     TWIN_ARM_TARGET,
     TWIN_MODE,
     TWIN_STATE,
@@ -73,7 +75,11 @@ class TwinService:
         self.model = TwinModel(
             mode=settings.initial_mode,
             prediction_stale_ns=int(settings.prediction_stale_ms * 1e6),
+            max_hands=settings.max_gloves,
+            max_arms=settings.max_arms,
         )
+        self._estops: dict[str, EStop] = {}  # the newest e-stop message per arm
+        self._log_sample = LogSampler()
         self.hub = Hub(settings.ws_send_timeout_s, settings.state_rate_hz)
         self.ready = asyncio.Event()  # the mode is known (retained or our own)
         self._dirty = asyncio.Event()
@@ -90,26 +96,27 @@ class TwinService:
         self.bus.subscribe(ARM_STATE, self._on_arm_state)
         self.bus.subscribe(ARM_REPLY, self._on_reply)
         self.bus.subscribe(PROBE_ESTIMATE, self._on_estimate)
+        self.bus.subscribe(ARM_ESTOP, self._on_estop)
+        self.bus.subscribe(STATUS, self._on_status, service="arm_commander")
+        self.bus.on_connect(self._reassert)
 
     async def run(self) -> None:
         await self._startup_mode()
-        async with asyncio.TaskGroup() as tg:
-            tg.create_task(self._publisher(), name="twin_state.publisher")
-            tg.create_task(self._keep_mode_retained(), name="twin_state.mode_keeper")
+        await self._publisher()
 
-    async def _keep_mode_retained(self) -> None:
-        """After a reconnect, publish the mode again: a broker that restarted without
-        persistence has lost the retained one, and the arm commander must know the mode."""
-        seen = self.bus.sessions
-        while True:
-            await asyncio.sleep(0.5)
-            if not self.bus.connected.is_set() or self.bus.sessions == seen:
-                continue
-            seen = self.bus.sessions
-            await asyncio.sleep(0.3)  # a newer retained mode, if any, is adopted first
-            async with self._mode_lock:
-                await self.bus.publish(TWIN_MODE, self.model.mode_message())
-            event(log, logging.INFO, "mode_republished", mode=self.model.mode)
+    async def _reassert(self) -> None:
+        """After a reconnect, publish the safety state again: a broker that restarted has
+        lost retained messages it had not yet saved, and the arm commander must know the mode
+        and every engaged e-stop."""
+        if not self.ready.is_set():
+            return  # the first connect: the start-up adopts or sets the mode
+        await asyncio.sleep(0.3)  # newer retained messages, if any, are adopted first
+        async with self._mode_lock:
+            await self.bus.publish(TWIN_MODE, self.model.mode_message())
+        for msg in list(self._estops.values()):
+            if msg.engaged:
+                await self.bus.publish(ARM_ESTOP, msg, arm=msg.arm)
+        event(log, logging.INFO, "safety_state_republished", mode=self.model.mode)
 
     async def _startup_mode(self) -> None:
         """Adopt the retained mode if there is one; only then publish our own."""
@@ -162,11 +169,41 @@ class TwinService:
             )
         self._retained_mode.set()
 
+    async def _on_estop(self, msg: EStop, params: Mapping[str, str]) -> None:
+        held = self._estops.get(msg.arm)
+        if held is None or msg.t_ns >= held.t_ns:
+            if held is None and len(self._estops) >= self.settings.max_arms:
+                return
+            self._estops[msg.arm] = msg
+
+    async def _on_status(self, msg: ServiceStatus, params: Mapping[str, str]) -> None:
+        if msg.state == "offline" and self.model.on_commander_offline():
+            event(log, logging.WARNING, "arm_commander_offline", instance=params["instance"])
+            self.changed()
+
+    def _refused(self, kind: str, ident: str, before: dict[str, int]) -> None:
+        if self.model.refused[kind] == before[kind]:
+            return
+        metrics.REFUSED_IDS.labels(kind).inc()
+        suppressed = self._log_sample.allow("refused", kind)
+        if suppressed is not None:
+            event(
+                log,
+                logging.WARNING,
+                "id_refused",
+                kind=kind,
+                id=ident,
+                limit=self.model.max_hands if kind == "hands" else self.model.max_arms,
+                suppressed_since_last=suppressed,
+            )
+
     async def _on_sample(self, msg: GloveSample, params: Mapping[str, str]) -> None:
         if self.model.mode == "Digital2Digital":
             return  # the twin simulates alone: the glove does not move it
+        before = dict(self.model.refused)
         if self.model.on_sample(msg):
             self.changed()
+        self._refused("hands", msg.glove, before)
         if self.model.last_correction is not None:
             metrics.CORRECTION_DEG.observe(self.model.last_correction[1])
             self.model.last_correction = None
@@ -174,12 +211,16 @@ class TwinService:
     async def _on_prediction(self, msg: Prediction, params: Mapping[str, str]) -> None:
         if self.model.mode == "Digital2Digital":
             return
+        before = dict(self.model.refused)
         if self.model.on_prediction(msg):
             self.changed()
+        self._refused("hands", msg.glove, before)
 
     async def _on_arm_state(self, msg: ArmState, params: Mapping[str, str]) -> None:
+        before = dict(self.model.refused)
         if self.model.on_arm_state(msg):
             self.changed()
+        self._refused("arms", msg.arm, before)
 
     async def _on_estimate(self, msg: LatencyEstimate, params: Mapping[str, str]) -> None:
         link = self.settings.latency_link
@@ -292,6 +333,7 @@ class TwinService:
         )
         if not await self.bus.publish(ARM_ESTOP, msg, arm=msg.arm):
             raise CommandError(503, "disconnected", "the e-stop could not be published")
+        self._estops[msg.arm] = msg
         await self._log(
             "estop", who, {"arm": msg.arm, "engaged": engaged, "reason": reason}, self.model.version
         )

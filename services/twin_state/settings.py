@@ -57,6 +57,12 @@ class TwinSettings(ServiceSettings):
     prediction_stale_ms: Annotated[float, Field(gt=0, le=10_000)] = Field(
         200.0, description="a prediction older than this (past its target) is not shown"
     )
+    max_gloves: Annotated[int, Field(ge=1, le=256)] = Field(
+        64,
+        description="gloves shown at once; past it a new glove takes the place of one silent "
+        "for 30 s, else it is refused (counted, logged by sample)",
+    )
+    max_arms: Annotated[int, Field(ge=1, le=64)] = Field(16, description="arms shown at once")
     latency_link: str | None = Field(
         None, description="probe link whose estimate the page charts (unset: the latest of any)"
     )

@@ -38,6 +38,9 @@ class _Hand:
     predicted: Prediction | None = None
     correction_deg: float | None = None
     scored_target_ns: int = -1
+    seen_ns: int = 0  # when this glove last spoke (for making room past the limit)
+    view: HandView | None = None  # the last view built, reused while nothing changed
+    view_key: tuple[object, ...] = ()
 
 
 @dataclass
@@ -62,15 +65,40 @@ class TwinModel:
     arms: dict[str, _Arm] = field(default_factory=dict)
     latency: LatencyView | None = None
     shown_counts: dict[str, int] = field(default_factory=lambda: {"real": 0, "predicted": 0})
+    # Bounded per-glove and per-arm state: past the limit a new id takes the place of one
+    # silent for `idle_ns`, else it is refused (counted in `refused`), never an exit.
+    max_hands: int = 256
+    max_arms: int = 64
+    idle_ns: int = 30_000_000_000
+    refused: dict[str, int] = field(default_factory=lambda: {"hands": 0, "arms": 0})
     last_correction: tuple[str, float] | None = None  # (glove, RMS deg), for the service to take
 
     def _bump(self) -> int:
         self.version += 1
         return self.version
 
+    def _hand(self, glove: str) -> _Hand | None:
+        hand = self.hands.get(glove)
+        if hand is None:
+            if len(self.hands) >= self.max_hands and not self._evict_idle():
+                self.refused["hands"] += 1
+                return None
+            hand = self.hands[glove] = _Hand(glove)
+        hand.seen_ns = now_ns()
+        return hand
+
+    def _evict_idle(self) -> bool:
+        oldest = min(self.hands.values(), key=lambda h: h.seen_ns)
+        if now_ns() - oldest.seen_ns < self.idle_ns:
+            return False
+        del self.hands[oldest.glove]
+        return True
+
     # -- inputs -------------------------------------------------------------------------
     def on_sample(self, s: GloveSample) -> bool:
-        hand = self.hands.setdefault(s.glove, _Hand(s.glove))
+        hand = self._hand(s.glove)
+        if hand is None:
+            return False
         if (
             hand.real is not None
             and s.seq <= hand.real.seq
@@ -94,7 +122,9 @@ class TwinModel:
         return True
 
     def on_prediction(self, p: Prediction) -> bool:
-        hand = self.hands.setdefault(p.glove, _Hand(p.glove))
+        hand = self._hand(p.glove)
+        if hand is None:
+            return False
         if hand.predicted is not None and p.t_target_ns <= hand.predicted.t_target_ns:
             return False
         hand.predicted = p
@@ -103,10 +133,22 @@ class TwinModel:
         return True
 
     def on_arm_state(self, st: ArmState) -> bool:
+        if st.arm not in self.arms and len(self.arms) >= self.max_arms:
+            self.refused["arms"] += 1
+            return False
         arm = self.arms.setdefault(st.arm, _Arm(st.arm))
         arm.desired = st.desired or arm.desired
         arm.reported = st.reported
         arm.status = st.status
+        self._bump()
+        return True
+
+    def on_commander_offline(self) -> bool:
+        """The arm commander's last will: no arm is driven any more, whatever it last said."""
+        if not self.arms:
+            return False
+        for arm in self.arms.values():
+            arm.status = "commander_offline"
         self._bump()
         return True
 
@@ -186,6 +228,13 @@ class TwinModel:
         )
 
     def _hand_view(self, h: _Hand, t: int) -> HandView:
+        shown = self.shown(h, t)
+        key = (h.real, h.predicted, shown, h.correction_deg)
+        if h.view is None or h.view_key != key:
+            h.view, h.view_key = self._build_view(h, shown), key
+        return h.view
+
+    def _build_view(self, h: _Hand, shown: str) -> HandView:
         real: HandAngles | None = h.real.hand if h.real else None
         pred: HandAngles | None = h.predicted.hand if h.predicted else None
         return HandView(
@@ -196,7 +245,7 @@ class TwinModel:
             predicted=pred,
             predicted_horizon_ms=h.predicted.horizon_ms if h.predicted else None,
             predicted_t_target_ns=h.predicted.t_target_ns if h.predicted else None,
-            shown=self.shown(h, t),  # type: ignore[arg-type]
+            shown=shown,  # type: ignore[arg-type]
             correction_deg=None if h.correction_deg is None else round(h.correction_deg, 4),
             real_pose=hand_pose(real) if real else None,
             predicted_pose=hand_pose(pred) if pred else None,

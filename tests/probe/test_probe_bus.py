@@ -5,6 +5,7 @@ glove's one-way latency with it, and publish the retained estimate."""
 from __future__ import annotations
 
 import asyncio
+import functools
 import uuid
 from collections.abc import AsyncIterator, Callable, Mapping
 
@@ -17,7 +18,7 @@ from services.latency_probe.netmodel import PAPER_ONE_WAY_MS, preset
 from services.latency_probe.service import Probe, run
 from services.latency_probe.settings import ProbeSettings
 from shared.broker import MosquittoBroker
-from shared.mqtt import Bus
+from shared.mqtt import Bus, hold
 from shared.schemas import GloveSample, HandAngles, Hop, LatencyEstimate, Prediction
 from shared.settings import BusSettings
 from shared.topics import GLOVE_PREDICTED, GLOVE_SAMPLE, PROBE_ESTIMATE
@@ -91,19 +92,19 @@ async def test_offset_and_drift_of_a_remote_peer_behind_the_edge_link(
         server_bus = harness.bus("latency_probe", "latency_probe")
         probe = Probe(server_bus, server_settings)
         probe.register()
-        harness.start(server_bus.run, "server.bus")
+        harness.start(functools.partial(hold, server_bus), "server.bus")
         harness.start(probe.ping_loop, "server.ping")
         harness.start(probe.estimate_loop, "server.estimate")
 
         # the edge-side probe: only answers pings, on its skewed clock, through the relay
         edge_settings = ProbeSettings(probe_id="edge", observe=False, metrics_port=0)
         edge_bus = harness.bus("latency_probe", "latency_probe", port=relay.port)
-        harness.start(edge_bus.run, "edge.bus")
+        harness.start(functools.partial(hold, edge_bus), "edge.bus")
         harness.start(lambda: run(edge_bus, edge_settings, edge_clock), "edge.probe")
 
         # the glove's ingest at the edge, stamping with the same skewed clock
         glove_bus = harness.bus("glove_ingest", "glove_ingest", port=relay.port)
-        harness.start(glove_bus.run, "glove.bus")
+        harness.start(functools.partial(hold, glove_bus), "glove.bus")
 
         estimates: list[LatencyEstimate] = []
 
@@ -112,7 +113,7 @@ async def test_offset_and_drift_of_a_remote_peer_behind_the_edge_link(
 
         watcher = harness.bus("predictor", "predictor")
         watcher.subscribe(PROBE_ESTIMATE, on_estimate, observe=True)
-        harness.start(watcher.run, "watcher.bus")
+        harness.start(functools.partial(hold, watcher), "watcher.bus")
         for b in (server_bus, edge_bus, glove_bus, watcher):
             await b.wait_connected(10)
 
@@ -173,10 +174,10 @@ async def test_predictions_give_effective_latency_and_alignment(harness: Harness
     bus = harness.bus("latency_probe", "latency_probe")
     probe = Probe(bus, settings)
     probe.register()
-    harness.start(bus.run, "probe.bus")
+    harness.start(functools.partial(hold, bus), "probe.bus")
     harness.start(probe.estimate_loop, "probe.estimate")
     pub = harness.bus("pub", "greentwin_admin")
-    harness.start(pub.run, "pub.bus")
+    harness.start(functools.partial(hold, pub), "pub.bus")
     await bus.wait_connected(10)
     await pub.wait_connected(10)
 
@@ -241,9 +242,9 @@ async def test_lost_late_rejected_and_peer_reconnects_are_counted(harness: Harne
     bus = harness.bus("latency_probe", "latency_probe")
     probe = Probe(bus, settings)
     probe.register()
-    harness.start(bus.run, "probe.bus")
+    harness.start(functools.partial(hold, bus), "probe.bus")
     pub = harness.bus("pub", "greentwin_admin")
-    harness.start(pub.run, "pub.bus")
+    harness.start(functools.partial(hold, pub), "pub.bus")
     await bus.wait_connected(10)
     await pub.wait_connected(10)
     glove = f"lost{uuid.uuid4().hex[:6]}"

@@ -8,7 +8,7 @@ from collections.abc import Iterator, Mapping
 import pytest
 
 from shared.embedded_broker import EmbeddedBroker, amqtt_available
-from shared.mqtt import Bus
+from shared.mqtt import Bus, hold
 from shared.schemas import GloveSample, HandAngles, Message, TwinMode, now_ns
 from shared.settings import BusSettings
 from shared.topics import GLOVE_SAMPLE, TWIN_MODE
@@ -38,13 +38,13 @@ async def test_typed_round_trip_retained_and_bad_input(embedded: EmbeddedBroker,
     sub = Bus("sub", settings, client_id=f"sub-{site}")
     sub.subscribe(GLOVE_SAMPLE, inbox, observe=True)
     sub.subscribe(TWIN_MODE, inbox)
-    tasks = [asyncio.create_task(pub.run())]
+    tasks = [asyncio.create_task(hold(pub))]
     try:
         await pub.wait_connected()
         assert pub.socket_nodelay()
         mode = TwinMode(mode="Digital2Digital", version=3, t_ns=now_ns(), by="test")
         await pub.publish(TWIN_MODE, mode)  # retained: a later subscriber still gets it
-        tasks.append(asyncio.create_task(sub.run()))
+        tasks.append(asyncio.create_task(hold(sub)))
         await sub.wait_connected()
         hand = HandAngles(thumb=1, index=2, middle=3, ring=4, little=5, palm_x=0, palm_y=0)
         for seq in range(3):

@@ -1,0 +1,112 @@
+"""Control before data, newest before old, identity from the topic: through a real Mosquitto."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Mapping
+
+import pytest
+
+from shared import metrics
+from shared.schemas import EStop, GloveSample, ServiceStatus, now_ns
+from shared.topics import ARM_ESTOP, GLOVE_SAMPLE, STATUS
+from tests.conftest import BusFactory
+from tests.integration.test_bus import Inbox, sample, value
+
+pytestmark = pytest.mark.integration
+
+
+async def test_an_estop_overtakes_a_flood_of_samples_behind_a_slow_handler(
+    make_bus: BusFactory,
+) -> None:
+    handled: list[int] = []
+    estop_at: list[float] = []
+
+    async def slow_sample(msg: GloveSample, params: Mapping[str, str]) -> None:
+        handled.append(msg.seq)
+        await asyncio.sleep(0.02)  # 2,000 of these in a FIFO would take 40 s
+
+    async def on_estop(msg: EStop, params: Mapping[str, str]) -> None:
+        estop_at.append(time.monotonic())
+
+    def setup(b: object) -> None:
+        b.subscribe(GLOVE_SAMPLE, slow_sample)  # type: ignore[attr-defined]
+        b.subscribe(ARM_ESTOP, on_estop, arm="arm1")  # type: ignore[attr-defined]
+
+    await make_bus("commander", user="arm_commander", setup=setup)
+    glove = await make_bus("ingest", user="glove_ingest")
+    for i in range(2000):
+        await glove.publish(GLOVE_SAMPLE, sample(i), glove="g1")
+    op = await make_bus("op", user="operator")
+    sent = time.monotonic()
+    stop = EStop(arm="arm1", engaged=True, by="test", reason="flood", t_ns=now_ns())
+    await op.publish(ARM_ESTOP, stop, arm="arm1")
+    async with asyncio.timeout(10):
+        while not estop_at:
+            await asyncio.sleep(0.005)
+    assert estop_at[0] - sent < 2.0  # behind no backlog (bounded by one slow handler + load)
+    await asyncio.sleep(0.5)
+    assert len(handled) < 500  # latest-wins: superseded samples were never handled
+    assert handled == sorted(handled)  # and never an older one after a newer
+
+
+async def test_a_payload_naming_another_glove_than_its_topic_is_refused(
+    make_bus: BusFactory,
+) -> None:
+    inbox = Inbox()
+    await make_bus("twin", user="twin_state", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox))
+    glove = await make_bus("g1", user="g1", password="g1-pass")
+    before = value(metrics.REJECTED, service="twin", topic="glove_sample", reason="identity")
+    forged = sample(2**62, glove="glove1")
+    await glove.publish(GLOVE_SAMPLE, forged, glove="g1")  # the ACL lets g1 write its topic
+    await glove.publish(GLOVE_SAMPLE, sample(1), glove="g1")
+    await inbox.wait(1)
+    await asyncio.sleep(0.3)
+    assert [(m.glove, m.seq) for m, _ in inbox.items] == [("g1", 1)]
+    after = value(metrics.REJECTED, service="twin", topic="glove_sample", reason="identity")
+    assert after == before + 1
+
+
+async def test_stale_samples_are_dropped_and_future_ones_refused(make_bus: BusFactory) -> None:
+    inbox = Inbox()
+    await make_bus("pred", user="predictor", setup=lambda b: b.subscribe(GLOVE_SAMPLE, inbox))
+    pub = await make_bus("ingest", user="glove_ingest")
+    old = sample(1).model_copy(update={"t_sense_ns": now_ns() - 500_000_000})
+    ahead = sample(2, glove="g3").model_copy(update={"t_sense_ns": 2**63 - 1})
+    fresh = sample(3, glove="g2")
+    stale0 = value(metrics.DROPPED, service="pred", topic="glove_sample", reason="stale")
+    future0 = value(metrics.REJECTED, service="pred", topic="glove_sample", reason="from_future")
+    await pub.publish(GLOVE_SAMPLE, old, glove="g1")
+    await pub.publish(GLOVE_SAMPLE, ahead, glove="g3")
+    await pub.publish(GLOVE_SAMPLE, fresh, glove="g2")
+    await inbox.wait(1)
+    await asyncio.sleep(0.3)
+    assert [m.seq for m, _ in inbox.items] == [3]
+    assert value(metrics.DROPPED, service="pred", topic="glove_sample", reason="stale") == (
+        stale0 + 1
+    )
+    future = value(metrics.REJECTED, service="pred", topic="glove_sample", reason="from_future")
+    assert future == future0 + 1
+
+
+async def test_no_user_can_write_another_services_status_and_ids_are_unique(
+    make_bus: BusFactory, site: str
+) -> None:
+    seen: list[tuple[str, ServiceStatus]] = []
+
+    async def on_status(msg: ServiceStatus, params: Mapping[str, str]) -> None:
+        seen.append((params["service"], msg))
+
+    await make_bus("watch", setup=lambda b: b.subscribe(STATUS, on_status))
+    twin_a = await make_bus("twin_state", user="twin_state")
+    glove = await make_bus("g1", user="g1", password="g1-pass")
+    assert twin_a.client_id != glove.client_id
+    from shared.mqtt import unique_client_id
+
+    assert unique_client_id("twin_state") != unique_client_id("twin_state")
+    fake = ServiceStatus(service="twin_state", state="offline", t_ns=now_ns())
+    await glove.publish(STATUS, fake, service="twin_state", instance="main")
+    await asyncio.sleep(0.5)
+    assert not any(s == "twin_state" and m.state == "offline" for s, m in seen)
+    assert twin_a.connected.is_set()  # nobody pushed the twin off the broker
