@@ -20,8 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from playwright.async_api import async_playwright
 from twin_harness import VIEWER, pct, publish_samples, stack
 
-from shared.mqtt import hold
 from services.twin_state.browser import HEADLESS_ARGS, chromium_binary
+from shared.mqtt import hold
 
 CHROMIUM = chromium_binary() or "/usr/bin/chromium"
 ARGS = list(HEADLESS_ARGS)
