@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from prometheus_client import Counter, Gauge
+from prometheus_client import Counter, Gauge, Histogram
 
 REJECTED = Counter(
     "greentwin_rejected_messages",
@@ -38,4 +38,10 @@ CONNECTED = Gauge(
     "greentwin_mqtt_connected",
     "1 while the service holds a broker session.",
     ["service"],
+)
+INPUT_AGE = Histogram(
+    "greentwin_input_age_seconds",
+    "Age of a sensed message (now − its sense stamp) when it was handed to a handler.",
+    ["service", "topic"],
+    buckets=(0.001, 0.002, 0.005, 0.01, 0.02, 0.03, 0.05, 0.075, 0.1, 0.15, 0.25, 0.5, 1.0),
 )

@@ -434,6 +434,7 @@ class Bus:
             return "stale", f"{age_ms:.1f} ms old (limit {s.max_age_ms:g} ms)"
         if -age_ms > s.max_future_ms:
             return "from_future", f"stamped {-age_ms:.0f} ms ahead of now"
+        metrics.INPUT_AGE.labels(self.service, sub.spec.name).observe(max(0.0, age_ms) / 1e3)
         return None
 
     def _reject(self, spec: TopicSpec[Any], topic: str, reason: str, detail: str) -> None:

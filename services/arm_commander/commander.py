@@ -89,6 +89,7 @@ class Commander:
         self.max_age_s = max_age_s
         self.max_gloves = max_gloves
         self.store = store
+        self.latch_dirty = False
         self.latch = store.load() if store is not None else Latch()
         if self.latch.estop:
             # Engaged before a restart (or a crash): engaged now, until an authorized reset.
@@ -221,9 +222,8 @@ class Commander:
                 self._drop("stale_estop")  # a retained engage that a later reset released
                 return False
             was = self.sup.estop
-            # Persist first: an acknowledged e-stop must survive a crash right after.
+            self.sup.engage(e.by, e.reason)  # halt first; the latch is written right after
             self._save(estop=True, estop_by=e.by, estop_reason=e.reason, estop_t_ns=e.t_ns)
-            self.sup.engage(e.by, e.reason)
             if not was:
                 event(log, logging.WARNING, "estop_engaged", arm=self.arm, by=e.by, reason=e.reason)
             return not was
@@ -257,8 +257,14 @@ class Commander:
         )
 
     def _save(self, **changes: object) -> None:
+        """Record a change of the latch; `flush_latch` writes it (the service does that off
+        the event loop, so a slow disk never delays the halt itself)."""
         self.latch = self.latch.model_copy(update=changes)
-        if self.store is not None:
+        self.latch_dirty = True
+
+    def flush_latch(self) -> None:
+        if self.store is not None and self.latch_dirty:
+            self.latch_dirty = False
             self.store.save(self.latch)
 
     # -- outputs ------------------------------------------------------------------------

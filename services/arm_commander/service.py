@@ -98,11 +98,18 @@ class ArmService:
         if self.c.on_mode(m):
             self._force_state = True
             self._wake.set()
+        await self._persist()
 
     async def on_estop(self, e: EStop, _params: Mapping[str, str]) -> None:
         if self.c.on_estop(e):
             self._force_state = True
             self._wake.set()
+        await self._persist()
+
+    async def _persist(self) -> None:
+        """Write the latch to disk in a thread: the control loop halts the arm meanwhile."""
+        if self.c.latch_dirty:
+            await asyncio.to_thread(self.c.flush_latch)
 
     async def reassert(self) -> None:
         """After every connect: an engaged latch goes back on the bus (the broker may have

@@ -33,6 +33,7 @@ async def test_an_engaged_estop_survives_a_restart_and_is_reasserted(tmp_path: P
     c, _ = commander(store)
     t = now_ns()
     assert c.on_estop(stop(True, t, "hand in the tray"))
+    c.flush_latch()  # the service does this in a thread right after the halt
     del c  # the process dies; the broker lost the retained e-stop too
 
     again, clock = commander(store)
@@ -63,6 +64,7 @@ async def test_a_mode_older_than_the_one_held_is_ignored_across_restarts(tmp_pat
     c, _ = commander(store, mode="Digital2Digital")
     t = now_ns()
     assert c.on_mode(TwinMode(mode="Digital2Real", version=5, t_ns=t, by="admin"))
+    c.flush_latch()
     stale = TwinMode(mode="Real2Digital", version=3, t_ns=t - 2_000_000_000, by="admin")
     assert c.on_mode(stale) is False and c.mode == "Digital2Real"
     restarted, _ = commander(store, mode="Digital2Digital")
