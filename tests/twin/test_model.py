@@ -176,3 +176,34 @@ def test_a_real_sample_scores_the_prediction_made_for_its_moment() -> None:
     m.on_sample(sample(4, t + 20_000_000, thumb=30.0))  # the same prediction is scored once
     assert m.last_correction is None
     assert m.snapshot().hands[0].correction_deg == pytest.approx(math.sqrt(14.0**2 / 7), abs=1e-4)
+
+
+def test_past_its_limit_of_gloves_the_twin_refuses_new_ones_and_goes_on() -> None:
+    m = TwinModel(max_hands=3)
+    for i in range(5):
+        m.on_sample(sample(1, 1_000 + i).model_copy(update={"glove": f"g{i}"}))
+    assert sorted(m.hands) == ["g0", "g1", "g2"]
+    assert m.refused["hands"] == 2
+    assert len(m.snapshot().hands) == 3  # and the state still builds within the schema
+    # A glove silent for longer than idle_ns makes room for a new one.
+    m.hands["g0"].seen_ns -= m.idle_ns + 1
+    assert m.on_sample(sample(1, 2_000).model_copy(update={"glove": "g9"}))
+    assert sorted(m.hands) == ["g1", "g2", "g9"]
+
+
+def test_an_unchanged_hand_reuses_its_view() -> None:
+    m = TwinModel()
+    m.on_sample(sample(1, 1_000))
+    first = m.snapshot().hands[0]
+    assert m.snapshot().hands[0] is first  # nothing changed: not rebuilt
+    m.on_sample(sample(2, 2_000, thumb=20.0))
+    assert m.snapshot().hands[0].real == FLAT.model_copy(update={"thumb": 20.0})
+
+
+def test_the_commanders_last_will_marks_every_arm() -> None:
+    m = TwinModel()
+    assert m.on_commander_offline() is False  # no arm known: nothing to change
+    st = ArmState(arm="arm1", seq=1, t_ns=1, mode="Real2Digital", status="ok", driver="servo_model")
+    m.on_arm_state(st)
+    assert m.on_commander_offline()
+    assert m.snapshot().arms[0].status == "commander_offline"
