@@ -15,6 +15,7 @@ from typing import Literal
 from services.arm_commander import metrics
 from services.arm_commander.config import ArmConfig
 from services.arm_commander.drivers import ArmDriver, ServoModelDriver
+from services.arm_commander.guarding import as_message, guarded_step, load_guard
 from services.arm_commander.mapping import hand_to_joints
 from services.arm_commander.safety import (
     Joints,
@@ -25,6 +26,7 @@ from services.arm_commander.safety import (
     expired,
     step_towards,
 )
+from shared.armmodel.guard import Collision, CollisionGuard
 from shared.logs import event
 from shared.schemas import (
     ARM_JOINTS,
@@ -59,12 +61,17 @@ class Commander:
         default_mode: Mode = "Digital2Digital",
         glove: str | None = None,
         clock: Callable[[], float] = time.monotonic,
+        guard: CollisionGuard | None = None,
     ) -> None:
         self.arm = arm
         self.config = config
         self.hardware = driver
+        self.guard = guard if guard is not None else load_guard(None)
+        self.collision: Collision | None = None  # the guard's last refusal, while it holds
         # Digital2Digital runs its own servo model unless the configured driver is one.
-        self.sim: ArmDriver = driver if not driver.hardware else ServoModelDriver(config)
+        self.sim: ArmDriver = (
+            driver if not driver.hardware else ServoModelDriver(config, scene=self.guard.scene)
+        )
         self.mode: Mode = default_mode
         self.glove = glove
         self.clock = clock
@@ -173,7 +180,7 @@ class Commander:
         if mode == "Digital2Digital" and self.sim is not self.hardware:
             start = self.motions.get("hw")
             pos = start.pos if start else self.hardware.reported() or self.config.safe_pose()
-            self.sim = ServoModelDriver(self.config, start=pos)
+            self.sim = ServoModelDriver(self.config, start=pos, scene=self.guard.scene)
             self.motions.pop("sim", None)
         return True
 
@@ -218,6 +225,7 @@ class Commander:
             dt = min(max(now - self.last_step_s, 1e-3), 2 * self.config.period_s)
         source: Literal["glove", "twin", "watchdog", "safe_pose"]
         hops: tuple[Hop, ...] = ()
+        before = motion
         if moving and self.goal is not None:
             motion, _held = step_towards(self.goal, motion, dt, self.config)
             source = self.goal_source
@@ -239,6 +247,7 @@ class Commander:
         else:  # halted, e-stop, idle after a reset or a mode change: hold position
             motion = Motion(motion.pos)
             source = "watchdog"
+        motion, self.collision = guarded_step(self.guard, self.arm, before, motion, self.collision)
         self._undo = (key, self.motions.get(key), self.last_step_s)
         self.motions[key] = motion
         self.last_step_s = now
@@ -276,6 +285,8 @@ class Commander:
             return "halted", "no input for over the halt time: holding position"
         if phase == "idle" and not self.simulating:
             return "halted", "waiting for a first input"
+        if self.collision is not None:
+            return "halted", self.collision.reason[:256]
         if self.simulating:
             return "simulated", "servo model" + (
                 " (Digital2Digital)" if self.mode == "Digital2Digital" else ""
@@ -297,4 +308,5 @@ class Commander:
             desired=joints(motion.pos) if motion else None,
             reported=joints(reported) if reported else None,
             detail=detail,
+            collision=as_message(self.collision, now_ns()) if self.collision else None,
         )

@@ -1,7 +1,8 @@
 """Per-arm configuration: joint limits, safety rates, the hand → joint mapping, the servos.
 
 Loaded from a JSON file (`GREENTWIN_ARM_CONFIG_FILE`) or the built-in default of a
-low-cost six-servo desk arm (MG996R-class servos). Every value is in degrees, seconds or
+low-cost six-servo desk arm (MG996R-class servos). The joints' ranges are the arm's MJCF
+(`shared/armmodel/arm.xml`): the default takes them from there and a file may only narrow them. Every value is in degrees, seconds or
 degrees per second; the table in docs/arm.md explains each mapping source.
 """
 
@@ -12,6 +13,7 @@ from typing import Annotated, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from shared.armmodel.model import joint_ranges_deg
 from shared.schemas import ARM_JOINTS
 
 Deg = Annotated[float, Field(ge=-180.0, le=180.0)]
@@ -98,6 +100,13 @@ class ArmConfig(_Strict):
         unknown = set(self.servos) - set(ARM_JOINTS)
         if unknown:
             raise ValueError(f"servos names unknown joints {sorted(unknown)}")
+        for j, (lo, hi) in joint_ranges_deg().items():
+            lim = self.joints[j]
+            if lim.min_deg < lo or lim.max_deg > hi:
+                raise ValueError(
+                    f"{j}: limits [{lim.min_deg}, {lim.max_deg}] reach beyond the arm's "
+                    f"range [{lo}, {hi}] in shared/armmodel/arm.xml"
+                )
         if self.safe_pose_after_s <= self.halt_after_s:
             raise ValueError("safe_pose_after_s must be longer than halt_after_s")
         return self
@@ -118,7 +127,9 @@ class ArmConfig(_Strict):
         return cls.model_validate_json(Path(path).read_text())
 
 
-def _lim(lo: float, hi: float, vel: float, acc: float, step: float, safe: float) -> JointLimits:
+def _lim(joint: str, vel: float, acc: float, step: float, safe: float) -> JointLimits:
+    """The joint's range from the arm's MJCF, the rates and the safe pose from here."""
+    lo, hi = joint_ranges_deg()[joint]
     return JointLimits(
         min_deg=lo, max_deg=hi, max_vel_dps=vel, max_acc_dps2=acc, max_step_deg=step, safe_deg=safe
     )
@@ -126,12 +137,12 @@ def _lim(lo: float, hi: float, vel: float, acc: float, step: float, safe: float)
 
 DEFAULT = ArmConfig(
     joints={
-        "base": _lim(-90, 90, 90, 600, 10, 0),
-        "shoulder": _lim(-60, 90, 90, 600, 10, 30),
-        "elbow": _lim(-10, 120, 120, 800, 10, 60),
-        "wrist_pitch": _lim(-90, 90, 120, 800, 10, 0),
-        "wrist_roll": _lim(-90, 90, 120, 800, 10, 0),
-        "gripper": _lim(0, 70, 180, 1200, 15, 10),
+        "base": _lim("base", 90, 600, 10, 0),
+        "shoulder": _lim("shoulder", 90, 600, 10, 30),
+        "elbow": _lim("elbow", 120, 800, 10, 60),
+        "wrist_pitch": _lim("wrist_pitch", 120, 800, 10, 0),
+        "wrist_roll": _lim("wrist_roll", 120, 800, 10, 0),
+        "gripper": _lim("gripper", 180, 1200, 15, 10),
     },
     mapping={
         # The paper (section 4.3): α and β incline the first arm (shoulder), the mean of the

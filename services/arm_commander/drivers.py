@@ -2,6 +2,7 @@
 
 `ArmDriver.send` takes exactly the `ArmCommand` that is also published on `arm/{arm}/command`;
 `reported()` is what the arm says it did (kept apart from what was commanded).
+The simulated arm is MuJoCo stepping arm.xml's servos in the scene (`PhysicsArm`).
 """
 
 from __future__ import annotations
@@ -10,7 +11,9 @@ import time
 from typing import Literal, Protocol
 
 from services.arm_commander.config import ArmConfig
-from services.arm_commander.servo_model import ServoModel
+from services.arm_commander.physics_arm import PhysicsArm
+from shared.armmodel.scene import Scene, default_scene
+from shared.schemas import ARM_JOINTS
 from shared.schemas import ArmCommand
 
 DriverKind = Literal["serial", "servo_model"]
@@ -31,13 +34,22 @@ class ArmDriver(Protocol):
 
 
 class ServoModelDriver:
-    """Drives a `ServoModel` on the monotonic clock; never touches hardware."""
+    """Drives the physics arm on the monotonic clock in `scene` (default: the repo's
+    greenhouse); never touches hardware."""
 
     kind: DriverKind = "servo_model"
     hardware = False
 
-    def __init__(self, config: ArmConfig, start: tuple[float, ...] | None = None) -> None:
-        self.model = ServoModel(config, pos=list(start) if start else [])
+    def __init__(
+        self,
+        config: ArmConfig,
+        start: tuple[float, ...] | None = None,
+        scene: Scene | None = None,
+    ) -> None:
+        latency = max(config.servo(j).latency_s for j in ARM_JOINTS)
+        self.model = PhysicsArm(
+            scene or default_scene(), start or config.safe_pose(), latency_s=latency
+        )
         self.sent = 0
 
     @property

@@ -34,3 +34,8 @@ LATENCY = Histogram(
     buckets=(0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1),
 )
 STATUS = Gauge("greentwin_arm_status", "1 for the arm's current status.", ["arm", "status"])
+COLLISIONS_REFUSED = Counter(
+    "greentwin_arm_collisions_refused",
+    "Commands the collision guard did not send (the arm held): which link, which object.",
+    ["arm", "link", "obstacle"],
+)

@@ -16,6 +16,7 @@ from services.arm_commander import metrics
 from services.arm_commander.commander import Commander
 from services.arm_commander.config import ArmConfig
 from services.arm_commander.drivers import ArmDriver, ServoModelDriver
+from services.arm_commander.guarding import load_guard
 from services.arm_commander.serial_link import HardwareRefused, SerialDriver
 from services.arm_commander.settings import ArmSettings
 from shared.logs import event
@@ -41,6 +42,7 @@ class ArmService:
         self.bus = bus
         self.settings = settings
         self.config = ArmConfig.load(settings.config_file)
+        guard = load_guard(settings.scene_file)
         self.serial: SerialDriver | None = None
         if driver is None:
             if settings.driver == "serial" and settings.port:
@@ -49,13 +51,14 @@ class ArmService:
                 )
                 driver = self.serial
             else:
-                driver = ServoModelDriver(self.config)
+                driver = ServoModelDriver(self.config, scene=guard.scene)
         self.c = Commander(
             settings.arm,
             self.config,
             driver,
             default_mode=settings.default_mode,
             glove=settings.glove,
+            guard=guard,
         )
         self._lock = asyncio.Lock()
         self._last_status: ArmStatus | None = None

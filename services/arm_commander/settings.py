@@ -27,6 +27,11 @@ class ArmSettings(ServiceSettings):
     port: str | None = Field(None, description="serial port of the arm board (driver=serial)")
     baudrate: Annotated[int, Field(ge=1200, le=4_000_000)] = 115200
     config_file: Path | None = Field(None, description="JSON per-arm config (limits, mapping)")
+    scene_file: Path | None = Field(
+        None,
+        description="JSON greenhouse layout the collision guard checks against "
+        "(unset: the default scene, shared/armmodel/scene_default.json; see docs/physics.md)",
+    )
     default_mode: Mode = Field(
         "Digital2Digital",
         description="mode until a retained twin/mode arrives (the default moves no hardware)",

@@ -65,16 +65,14 @@ class CollisionGuard:
         mujoco.mj_collision(m, d)
         self.checks += 1
         worst: Collision | None = None
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if worst is not None and c.dist >= worst.distance_m:
-                continue
-            g1, g2 = int(c.geom1), int(c.geom2)
+        if d.ncon:
+            k = int(np.argmin(d.contact.dist[: d.ncon]))
+            g1, g2 = (int(g) for g in d.contact.geom[k])
             link, obstacle = (g1, g2) if m.geom_bodyid[g1] >= self._arm else (g2, g1)
             worst = Collision(
                 link=m.geom(link).name,
                 obstacle=m.geom(obstacle).name,
-                distance_m=float(c.dist),
+                distance_m=float(d.contact.dist[k]),
                 pose=key,
                 clearance_m=self.scene.clearance_m,
             )

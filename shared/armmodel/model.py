@@ -78,3 +78,13 @@ class QposMap:
     def read(self, qpos: npt.NDArray[np.float64]) -> tuple[float, ...]:
         hinges = np.degrees(qpos[self.hinges])
         return (*(float(x) for x in hinges), self.gripper.deg(float(qpos[self.jaws[0]])))
+
+
+def actuator_order_ok(model: mujoco.MjModel) -> bool:
+    """The actuators are the six servos in `ARM_JOINTS` order (what `ctrl_from_deg` writes)."""
+    return tuple(model.actuator(i).name for i in range(model.nu)) == ARM_JOINTS
+
+
+def ctrl_from_deg(gripper: GripperMap, deg: Sequence[float]) -> npt.NDArray[np.float64]:
+    """The six servo angles as actuator controls: radians for the hinges, metres of jaw."""
+    return np.array([*np.radians(deg[:5]), gripper.open_m(deg[5])], dtype=np.float64)

@@ -3,6 +3,7 @@
 from shared.schemas._base import SCHEMA_VERSION, Hop, Message, now_ns
 from shared.schemas.arm import (
     ARM_JOINTS,
+    ArmCollision,
     ArmCommand,
     ArmJoints,
     ArmReply,
@@ -31,6 +32,7 @@ __all__ = [
     "JOINTS",
     "MODES",
     "SCHEMA_VERSION",
+    "ArmCollision",
     "ArmCommand",
     "ArmJoints",
     "ArmReply",

@@ -66,6 +66,16 @@ class ArmReply(Message):
     t_ns: TimestampNs
 
 
+class ArmCollision(Message):
+    """A motion the collision guard refused (the arm held): which link, which object."""
+
+    link: Ident
+    obstacle: Ident
+    distance_mm: Annotated[float, Field(ge=-1000.0, le=1000.0, description="< 0: inside")]
+    pose: ArmJoints = Field(description="the first pose on the path that would collide")
+    t_ns: TimestampNs
+
+
 ArmStatus = Literal["ok", "halted", "safe_pose", "estop", "simulated", "disconnected"]
 
 
@@ -82,6 +92,9 @@ class ArmState(Message):
     desired: ArmJoints | None = None
     reported: ArmJoints | None = None
     detail: Annotated[str, Field(max_length=256)] = ""
+    collision: ArmCollision | None = Field(
+        default=None, description="set while the arm holds because a motion would collide"
+    )
 
 
 class EStop(Message):
