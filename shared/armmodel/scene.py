@@ -8,6 +8,7 @@ repo's default is `scene_default.json`; a user's own file is named by
 
 from __future__ import annotations
 
+import json
 from functools import cache
 from pathlib import Path
 from typing import Annotated, Literal, Self
@@ -86,11 +87,22 @@ class Scene(_Strict):
         return self
 
 
-def _problems(err: ValidationError) -> list[str]:
-    out = []
+def _names(text: str) -> dict[int, str]:
+    """Object index → its name where the file gives one, to point at objects by name."""
+    try:
+        objects = json.loads(text).get("objects", [])
+        return {i: o["name"] for i, o in enumerate(objects) if isinstance(o.get("name"), str)}
+    except (ValueError, AttributeError, TypeError):
+        return {}
+
+
+def _problems(err: ValidationError, text: str) -> list[str]:
+    names, out = _names(text), []
     for e in err.errors():
-        loc = ".".join(str(p) for p in e["loc"]) or "(file)"
-        out.append(f"{loc}: {e['msg']}")
+        parts = [str(p) for p in e["loc"]]
+        if len(parts) > 1 and parts[0] == "objects" and int(parts[1]) in names:
+            parts[1] = f"{parts[1]} ({names[int(parts[1])]})"
+        out.append(f"{'.'.join(parts) or '(file)'}: {e['msg']}")
     return out
 
 
@@ -98,7 +110,7 @@ def parse_scene(text: str, source: str = "<text>") -> Scene:
     try:
         return Scene.model_validate_json(text)
     except ValidationError as err:
-        raise SceneError(source, _problems(err)) from None
+        raise SceneError(source, _problems(err, text)) from None
 
 
 def load_scene(path: Path | None = None) -> Scene:
