@@ -26,10 +26,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from shared.armmodel.guard import Collision, CollisionGuard  # noqa: E402
-from shared.armmodel.scene import load_scene  # noqa: E402
-from shared.recordings import load_recordings  # noqa: E402
-from tests.physics.replay import replay  # noqa: E402
+from shared.armmodel.guard import Collision, CollisionGuard
+from shared.armmodel.scene import load_scene
+from shared.recordings import load_recordings
+from tests.physics.replay import replay
 
 
 class TimedGuard(CollisionGuard):
@@ -73,8 +73,10 @@ def main() -> None:
     wall = time.perf_counter() - t0
     us = np.array(guard.times_s) * 1e6
     print(f"scene: {scene.name} (clearance {scene.clearance_m * 1000:.0f} mm)")
-    print(f"machine: {platform.node()} {platform.processor() or platform.machine()}, "
-          f"python {platform.python_version()}")
+    print(
+        f"machine: {platform.node()} {platform.processor() or platform.machine()}, "
+        f"python {platform.python_version()}"
+    )
     print()
     print("| takes | commands | held by the guard | takes held | sent that collide |")
     print("|---|---|---|---|---|")

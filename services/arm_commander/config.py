@@ -2,8 +2,9 @@
 
 Loaded from a JSON file (`GREENTWIN_ARM_CONFIG_FILE`) or the built-in default of a
 low-cost six-servo desk arm (MG996R-class servos). The joints' ranges are the arm's MJCF
-(`shared/armmodel/arm.xml`): the default takes them from there and a file may only narrow them. Every value is in degrees, seconds or
-degrees per second; the table in docs/arm.md explains each mapping source.
+(`shared/armmodel/arm.xml`): the default takes them from there and a file may only narrow
+them. Every value is in degrees, seconds or degrees per second; the table in docs/arm.md
+explains each mapping source.
 """
 
 from __future__ import annotations

@@ -13,8 +13,7 @@ from typing import Literal, Protocol
 from services.arm_commander.config import ArmConfig
 from services.arm_commander.physics_arm import PhysicsArm
 from shared.armmodel.scene import Scene, default_scene
-from shared.schemas import ARM_JOINTS
-from shared.schemas import ArmCommand
+from shared.schemas import ARM_JOINTS, ArmCommand
 
 DriverKind = Literal["serial", "servo_model"]
 

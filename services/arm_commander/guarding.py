@@ -16,7 +16,7 @@ from services.arm_commander.safety import Motion
 from shared.armmodel.guard import Collision, CollisionGuard
 from shared.armmodel.scene import load_scene
 from shared.logs import event
-from shared.schemas import ArmCollision, ArmJoints, ARM_JOINTS
+from shared.schemas import ARM_JOINTS, ArmCollision, ArmJoints
 
 log = logging.getLogger("greentwin.arm")
 

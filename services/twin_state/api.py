@@ -25,6 +25,8 @@ from services.twin_state.events import Event, EventLog, async_url
 from services.twin_state.service import CommandError, TwinService
 from services.twin_state.settings import Role, TwinSettings
 from services.twin_state.ws import RenderLog, RenderStats, serve_ws
+from shared.armmodel.geometry import ArmGeometry
+from shared.armmodel.scene import Scene
 from shared.errors import AuthRefused
 from shared.logs import event
 from shared.runner import make_bus
@@ -257,6 +259,14 @@ def create_app(
             reply=res.reply,
         )
         return JSONResponse(out.model_dump(mode="json"), status_code=200 if res.reply else 504)
+
+    @app.get("/api/v1/arm/model", response_model=ArmGeometry)
+    async def arm_model(request: Request, who: Principal = viewer) -> ArmGeometry:
+        return _svc(request).physics.geometry  # the arm's MJCF, for the page's 3D arm
+
+    @app.get("/api/v1/scene", response_model=Scene)
+    async def scene(request: Request, who: Principal = viewer) -> Scene:
+        return _svc(request).physics.scene  # the greenhouse layout the guard checks
 
     @app.post("/api/v1/arm/estop", response_model=EStop)
     async def post_estop(request: Request, body: EStopRequest, who: Principal = operator) -> EStop:

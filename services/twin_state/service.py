@@ -14,6 +14,7 @@ from services.twin_state import metrics
 from services.twin_state.auth import Principal
 from services.twin_state.events import EventLog
 from services.twin_state.hub import Hub, RateLimit
+from services.twin_state.physics import Physics
 from services.twin_state.settings import TwinSettings
 from services.twin_state.state import TwinModel
 from shared.logs import event
@@ -81,6 +82,7 @@ class TwinService:
         self._replies: dict[str, asyncio.Future[ArmReply]] = {}
         self._mode_lock = asyncio.Lock()
         self.last_push_ns = 0
+        self.physics = Physics(settings.scene_file)  # the arm model and the scene
 
     # -- wiring -------------------------------------------------------------------------
     def register(self) -> None:
@@ -231,6 +233,11 @@ class TwinService:
         mode = self.model.mode
         if mode not in TWIN_DRIVES:
             raise CommandError(409, "mode", f"the glove drives the arm in {mode}")
+        now_at = self.model.arms.get(arm or self.settings.arm)
+        hit = self.physics.refusal(joints, now_at.reported if now_at else None)
+        if hit:
+            metrics.ARM_TARGETS.labels("collision").inc()
+            raise CommandError(409, "collision", hit)
         if not self.bus.connected.is_set():
             raise CommandError(503, "disconnected", "no broker session")
         t = now_ns()

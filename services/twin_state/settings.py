@@ -64,6 +64,12 @@ class TwinSettings(ServiceSettings):
     serial_baud: Annotated[int, Field(ge=300, le=4_000_000)] = 115200
     console_role: Role = Field("operator", description="the role a serial console line has")
     web_dir: Path | None = Field(None, description="the page's folder (default: the package's)")
+    scene_file: Path | None = Field(
+        None,
+        description="JSON greenhouse layout: drawn on the page, and targets that would collide "
+        "with it are refused (unset: shared/armmodel/scene_default.json; give the arm "
+        "commander the same file)",
+    )
 
     def token_roles(self) -> dict[str, Role]:
         """The configured tokens; raises ValueError on a malformed TOKENS value."""

@@ -15,6 +15,7 @@ import numpy as np
 from services.twin_state.kinematics import hand_pose
 from shared.schemas import (
     ARM_JOINTS,
+    ArmCollision,
     ArmJoints,
     ArmState,
     ArmView,
@@ -46,6 +47,7 @@ class _Arm:
     desired: ArmJoints | None = None
     reported: ArmJoints | None = None
     status: str = "unknown"
+    collision: ArmCollision | None = None
 
 
 @dataclass
@@ -107,6 +109,7 @@ class TwinModel:
         arm.desired = st.desired or arm.desired
         arm.reported = st.reported
         arm.status = st.status
+        arm.collision = st.collision
         self._bump()
         return True
 
@@ -211,4 +214,11 @@ def _arm_view(a: _Arm) -> ArmView:
     delta: dict[str, float] = {}
     if a.desired is not None and a.reported is not None:
         delta = {j: round(getattr(a.reported, j) - getattr(a.desired, j), 6) for j in ARM_JOINTS}
-    return ArmView(arm=a.arm, desired=a.desired, reported=a.reported, delta=delta, status=a.status)
+    return ArmView(
+        arm=a.arm,
+        desired=a.desired,
+        reported=a.reported,
+        delta=delta,
+        status=a.status,
+        collision=a.collision,
+    )

@@ -35,11 +35,8 @@ class Collision:
     @property
     def reason(self) -> str:
         pose = " ".join(f"{a:.0f}" for a in self.pose)
-        gap = (
-            f"{-self.distance_m * 1000:.0f} mm inside it"
-            if self.distance_m < 0
-            else f"{self.distance_m * 1000:.0f} mm from it, clearance {self.clearance_m * 1000:.0f} mm"
-        )
+        mm, clear = self.distance_m * 1000, self.clearance_m * 1000
+        gap = f"{-mm:.0f} mm inside it" if mm < 0 else f"{mm:.0f} mm off, clearance {clear:.0f} mm"
         return f"collision: {self.link} would hit {self.obstacle} ({gap}) at [{pose}]"
 
 

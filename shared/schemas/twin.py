@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 from pydantic import Field
 
 from shared.schemas._base import SCHEMA_VERSION, Ident, Message, Seq, TimestampNs
-from shared.schemas.arm import Actor, ArmJoints
+from shared.schemas.arm import Actor, ArmCollision, ArmJoints
 from shared.schemas.hand import HandAngles
 
 Mode = Literal["Real2Digital", "Digital2Real", "Digital2Digital"]
@@ -70,6 +70,9 @@ class ArmView(Message):
     reported: ArmJoints | None = None
     delta: dict[str, float] = Field(default_factory=dict)
     status: str = "unknown"
+    collision: ArmCollision | None = Field(
+        default=None, description="the motion the arm commander's collision guard refused"
+    )
 
 
 class LatencyView(Message):

@@ -33,7 +33,10 @@ def test_a_file_with_mistakes_is_refused_with_every_mistake_named() -> None:
     text = str(err.value)
     assert text.startswith(f"scene {FIX / 'scene_broken.json'}: ")
     assert "objects.0 (shelf_a).size.1: Input should be greater than 0" in text
-    assert "objects.1 (tray_1).kind: Input should be 'shelf', 'tray', 'mount', 'wall' or 'other'" in text
+    assert (
+        "objects.1 (tray_1).kind: Input should be 'shelf', 'tray', 'mount', 'wall' or 'other'"
+        in text
+    )
     assert "objects.1 (tray_1).pos.2: Field required" in text  # two numbers where three belong
     assert "objects.2 (tray_2).colour: Extra inputs are not permitted" in text
     assert len(err.value.problems) == 4
@@ -59,7 +62,7 @@ def test_a_file_with_mistakes_is_refused_with_every_mistake_named() -> None:
     ],
 )
 def test_each_kind_of_mistake_reads_clearly(text: str, says: str) -> None:
-    with pytest.raises(SceneError, match="^scene mine.json: ") as err:
+    with pytest.raises(SceneError, match=r"^scene mine\.json: ") as err:
         parse_scene(text, "mine.json")
     assert says in str(err.value)
 
