@@ -1,11 +1,11 @@
 // The 3D web twin: hand (real + predicted ghost) and six-joint arm, live from the WebSocket.
-// Forward kinematics come from the server (Eq. 4 in services/twin_state/kinematics.py); this
-// page only places meshes at the points it is given. It measures its own frame interval and
+// Forward kinematics come from the server (Eq. 4 in services/twin_state/kinematics.py; the
+// arm's bodies and joints from its MJCF via /api/v1/arm/model); this page only places meshes. It measures its own frame interval and
 // scene-update time (apply one state + render once) and reports both back on the WebSocket.
 import * as THREE from "three";
 
 const JOINTS = ["base", "shoulder", "elbow", "wrist_pitch", "wrist_roll", "gripper"];
-const RANGES = { gripper: [0, 90] };
+const RANGES = { gripper: [0, 70] }; // until the arm model's limits arrive
 const TWIN_DRIVES = ["Digital2Real", "Digital2Digital"];
 const $ = (id) => document.getElementById(id);
 
@@ -99,54 +99,127 @@ class HandModel {
   }
 }
 
+// The arm is built from the twin's GET /api/v1/arm/model: the bodies, joints and geoms of
+// the MJCF (shared/armmodel/arm.xml), the one description the simulation and the guard use.
+const quat = (q) => new THREE.Quaternion(q[1], q[2], q[3], q[0]); // MuJoCo's w, x, y, z
+const RED = new THREE.Color(0xff3030);
+function geomMesh(g, mat) {
+  const [a, b, c] = g.size;
+  let geo;
+  if (g.type === "box") geo = new THREE.BoxGeometry(2 * a, 2 * b, 2 * c);
+  else if (g.type === "capsule") geo = new THREE.CapsuleGeometry(a, 2 * b, 6, 12).rotateX(Math.PI / 2);
+  else if (g.type === "cylinder") geo = new THREE.CylinderGeometry(a, a, 2 * b, 24).rotateX(Math.PI / 2);
+  else if (g.type === "sphere") geo = new THREE.SphereGeometry(a, 16, 12);
+  else geo = new THREE.PlaneGeometry(4, 4);
+  const mesh = new THREE.Mesh(geo, mat);
+  mesh.position.set(...g.pos);
+  mesh.quaternion.copy(quat(g.quat));
+  mesh.name = g.name;
+  return mesh;
+}
+
 class ArmModel {
-  // A kinematic chain of groups: base (about z), shoulder, elbow, wrist pitch (about x),
-  // wrist roll (about the link), gripper (two jaws opening symmetrically).
   constructor(color, ghost) {
-    const mat = material(color, ghost);
-    const link = (len, r = 0.015) => {
-      const m = new THREE.Mesh(new THREE.CylinderGeometry(r, r, len, 12), mat);
-      m.rotation.x = Math.PI / 2; // cylinder along +z
-      m.position.z = len / 2;
-      return m;
-    };
+    this.color = color; this.ghost = ghost;
     this.root = new THREE.Group();
-    this.root.position.set(-0.12, 0.05, 0);
-    const plinth = new THREE.Mesh(new THREE.CylinderGeometry(0.05, 0.06, 0.04, 24), mat);
-    plinth.rotation.x = Math.PI / 2;
-    plinth.position.z = 0.02;
-    this.root.add(plinth);
-    this.base = new THREE.Group(); this.base.position.z = 0.04; this.root.add(this.base);
-    this.shoulder = new THREE.Group(); this.shoulder.position.z = 0.03; this.base.add(this.shoulder);
-    this.shoulder.add(link(0.105));
-    this.elbow = new THREE.Group(); this.elbow.position.z = 0.105; this.shoulder.add(this.elbow);
-    this.elbow.add(link(0.098));
-    this.wristPitch = new THREE.Group(); this.wristPitch.position.z = 0.098; this.elbow.add(this.wristPitch);
-    this.wristPitch.add(link(0.04, 0.012));
-    this.wristRoll = new THREE.Group(); this.wristRoll.position.z = 0.04; this.wristPitch.add(this.wristRoll);
-    this.jaws = [-1, 1].map((side) => {
-      const jaw = new THREE.Mesh(new THREE.BoxGeometry(0.008, 0.02, 0.05), mat);
-      jaw.geometry.translate(0, 0, 0.025);
-      jaw.userData.side = side;
-      this.wristRoll.add(jaw);
-      return jaw;
-    });
     this.root.visible = false;
+    this.geo = null; this.joints = {}; this.meshes = {}; this.marked = null;
     scene.add(this.root);
   }
+  build(geo) {
+    this.geo = geo;
+    this.root.position.set(...geo.mount_pos);
+    this.root.quaternion.copy(quat(geo.mount_quat));
+    const groups = {};
+    for (const b of geo.bodies) {
+      const g = b.parent === null ? this.root : new THREE.Group();
+      if (b.parent !== null) {
+        g.position.set(...b.pos); g.quaternion.copy(quat(b.quat)); groups[b.parent].add(g);
+      }
+      g.name = b.name;
+      groups[b.name] = g;
+      if (b.joint) this.joints[b.joint.name] = { group: g, rest: g.quaternion.clone(), at: g.position.clone(), ...b.joint };
+      for (const gm of b.geoms) {
+        const m = geomMesh(gm, material(this.ghost ? this.color : new THREE.Color(...gm.rgba.slice(0, 3)), this.ghost));
+        g.add(m); this.meshes[gm.name] = m;
+      }
+    }
+  }
   apply(joints) {
-    if (!joints) { this.root.visible = false; return; }
-    const d = THREE.MathUtils.degToRad;
-    this.base.rotation.z = d(joints.base);
-    this.shoulder.rotation.x = d(joints.shoulder);
-    this.elbow.rotation.x = d(joints.elbow);
-    this.wristPitch.rotation.x = d(joints.wrist_pitch);
-    this.wristRoll.rotation.z = d(joints.wrist_roll);
-    const open = 0.004 + 0.02 * Math.min(Math.max(joints.gripper, 0), 90) / 90;
-    this.jaws.forEach((j) => { j.position.x = j.userData.side * open; });
+    if (!joints || !this.geo) { this.root.visible = false; return; }
+    const g = this.geo.gripper_open;
+    for (const [servo, names] of Object.entries(this.geo.servos)) {
+      const v = servo === "gripper"
+        ? g.offset_m + g.span_m * Math.min(Math.max(joints.gripper, 0), g.full_deg) / g.full_deg
+        : THREE.MathUtils.degToRad(joints[servo]);
+      for (const n of names) {
+        const j = this.joints[n], axis = new THREE.Vector3(...j.axis);
+        if (j.type === "hinge") j.group.quaternion.copy(j.rest).multiply(new THREE.Quaternion().setFromAxisAngle(axis, v));
+        else j.group.position.copy(j.at).addScaledVector(axis, v);
+      }
+    }
     this.root.visible = true;
   }
+  mark(link) { // the link the guard stopped: red until the refusal is over
+    if (this.marked === link) return;
+    if (this.marked && this.meshes[this.marked]) this.meshes[this.marked].material.emissive.setHex(0);
+    if (link && this.meshes[link]) this.meshes[link].material.emissive.copy(RED);
+    this.marked = link;
+  }
+  point(name) { // world position of a body or geom (tests compare it with MuJoCo's)
+    const o = this.root.getObjectByName(name);
+    this.root.updateMatrixWorld(true);
+    return o ? o.getWorldPosition(new THREE.Vector3()).toArray() : null;
+  }
 }
+
+// The greenhouse (GET /api/v1/scene): the floor, the mount, shelves and trays.
+const COLOURS = { shelf: 0x8c6b4d, tray: 0x338c59, mount: 0x595e66, wall: 0x80808c, other: 0x999950 };
+const greenhouse = { group: new THREE.Group(), meshes: {}, marked: null };
+scene.add(greenhouse.group);
+function buildScene(sc) {
+  const floor = new THREE.Mesh(new THREE.PlaneGeometry(4, 4), material(0x403830, false));
+  floor.position.z = sc.floor_z; floor.name = "floor";
+  greenhouse.group.add(floor); greenhouse.meshes.floor = floor;
+  for (const o of sc.objects) {
+    const [x, y, z] = o.size;
+    const geo = o.shape === "box" ? new THREE.BoxGeometry(x, y, z) : new THREE.CylinderGeometry(x, x, z, 24).rotateX(Math.PI / 2);
+    const mat = material(o.rgba ? new THREE.Color(...o.rgba.slice(0, 3)) : COLOURS[o.kind], false);
+    const m = new THREE.Mesh(geo, mat);
+    m.position.set(...o.pos); m.rotation.z = THREE.MathUtils.degToRad(o.yaw_deg); m.name = o.name;
+    greenhouse.group.add(m); greenhouse.meshes[o.name] = m;
+  }
+  gt.sceneObjects = Object.keys(greenhouse.meshes).length;
+}
+function markObstacle(name) {
+  if (greenhouse.marked === name) return;
+  const old = greenhouse.meshes[greenhouse.marked];
+  if (old) old.material.emissive.setHex(0);
+  if (greenhouse.meshes[name]) greenhouse.meshes[name].material.emissive.copy(RED);
+  greenhouse.marked = name;
+}
+
+const collisionMsg = document.createElement("p");
+collisionMsg.id = "collision";
+$("armControls").after(collisionMsg);
+function showCollision(c) { // a motion the arm commander's guard refused: link and object in red
+  gt.collision = c || null;
+  arm.mark(c ? c.link : null);
+  markObstacle(c ? c.obstacle : null);
+  collisionMsg.textContent = c ? `refused: ${c.link} would hit ${c.obstacle} (${c.distance_mm.toFixed(0)} mm)` : "";
+}
+let modelLoaded = false;
+async function loadModel() { // the arm's geometry and the scene, once a token lets us read them
+  if (modelLoaded) return;
+  const [m, sc] = await Promise.all([api("/api/v1/arm/model"), api("/api/v1/scene")]);
+  if (!m.ok || !sc.ok) { gt.errors.push(`model ${m.status}, scene ${sc.status}`); return; }
+  const geo = await m.json();
+  arm.build(geo); ghostArm.build(geo); buildScene(await sc.json());
+  for (const j of JOINTS) { [sliders[j].min, sliders[j].max] = geo.limits_deg[j]; }
+  modelLoaded = true; gt.armModel = geo;
+  if (gt.state) applyState(gt.state);
+}
+gt.armPoint = (name) => arm.point(name);
 
 const realHand = new HandModel(0xe0b090, false);
 const ghostHand = new HandModel(0x66ccff, true);
@@ -180,6 +253,7 @@ function applyState(st) {
   const a = st.arms[0];
   arm.apply(a ? a.reported || a.desired : null);
   ghostArm.apply(a && a.reported && a.desired ? a.desired : null);
+  showCollision(a ? a.collision : null);
   const handKey = hand && hand.real ? JSON.stringify(hand.real) : "";
   if (handKey !== lastHandKey) { gt.handMoves += 1; lastHandKey = handKey; }
   const armKey = a ? JSON.stringify(a.reported || a.desired) : "";
@@ -218,6 +292,7 @@ requestAnimationFrame(frame);
 // -- the WebSocket, and the timings reported back ----------------------------------------
 let ws = null;
 function connect() {
+  loadModel().catch((err) => gt.errors.push(String(err)));
   if (ws) ws.close();
   const proto = location.protocol === "https:" ? "wss" : "ws";
   ws = new WebSocket(`${proto}://${location.host}/api/v1/ws?token=${encodeURIComponent(token())}`);
