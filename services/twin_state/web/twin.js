@@ -180,6 +180,7 @@ scene.add(greenhouse.group);
 function buildScene(sc) {
   const floor = new THREE.Mesh(new THREE.PlaneGeometry(4, 4), material(0x403830, false));
   floor.position.z = sc.floor_z; floor.name = "floor";
+  grid.position.z = sc.floor_z + 0.001; // the grid is the greenhouse floor, not the mount's top
   greenhouse.group.add(floor); greenhouse.meshes.floor = floor;
   for (const o of sc.objects) {
     const [x, y, z] = o.size;
