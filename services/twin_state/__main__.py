@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from services.twin_state.settings import Role, TwinSettings
+from shared.armmodel.scene import SceneError, load_scene
 from shared.errors import AuthRefused
 from shared.logs import event, setup_logging
 
@@ -95,6 +96,11 @@ def main(argv: list[str] | None = None) -> int:
         logging.getLogger(name).addFilter(RedactTokens())
     tokens = _tokens(settings, args.dev)
     if tokens is None:
+        return 2
+    try:
+        load_scene(settings.scene_file)  # a bad greenhouse layout stops here, not mid-run
+    except SceneError as exc:
+        print(f"twin_state: invalid configuration: {exc}", file=sys.stderr)
         return 2
 
     import uvicorn

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -76,3 +79,31 @@ def test_a_missing_file_and_a_name_the_arm_uses_are_refused(tmp_path: Path) -> N
     )
     with pytest.raises(SceneError, match=r"object names \['forearm'\] are the arm's own geoms"):
         CollisionGuard(clash)
+
+
+@pytest.mark.parametrize(
+    ("module", "env"),
+    [
+        ("services.arm_commander", "GREENTWIN_ARM_SCENE_FILE"),
+        ("services.twin_state", "GREENTWIN_TWIN_SCENE_FILE"),
+    ],
+)
+def test_a_service_given_a_broken_layout_stops_at_once_saying_why(module: str, env: str) -> None:
+    broken = FIX / "scene_broken.json"
+    args = [sys.executable, "-m", module] + (["--dev"] if module.endswith("twin_state") else [])
+    r = subprocess.run(
+        args, env={**os.environ, env: str(broken), "GREENTWIN_MQTT_PORT": "1"},
+        capture_output=True, text=True, timeout=60, cwd=FIX.parents[2],
+    )  # fmt: skip
+    assert r.returncode == 2, r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert last.endswith(f"invalid configuration: scene {broken}: " + "; ".join(
+        load_problems(broken)
+    ))  # fmt: skip
+    assert "Traceback" not in r.stderr
+
+
+def load_problems(path: Path) -> list[str]:
+    with pytest.raises(SceneError) as err:
+        load_scene(path)
+    return err.value.problems
