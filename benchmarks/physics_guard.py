@@ -86,11 +86,12 @@ def main() -> None:
         f"| {colliding_sent} |"
     )
     print()
-    print("| guard per command | p50 µs | p99 µs | max µs | checks |")
-    print("|---|---|---|---|---|")
+    print("| guard per command | p50 µs | p99 µs | p99.9 µs | max µs | over 1 ms | checks |")
+    print("|---|---|---|---|---|---|---|")
     print(
         f"| CollisionGuard.path | {np.percentile(us, 50):.1f} | {np.percentile(us, 99):.1f} "
-        f"| {us.max():.1f} | {len(us)} |"
+        f"| {np.percentile(us, 99.9):.1f} | {us.max():.1f} | {int((us > 1000).sum())} "
+        f"| {len(us)} |"
     )
     print()
     if pairs:

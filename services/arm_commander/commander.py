@@ -285,8 +285,8 @@ class Commander:
             return "halted", "no input for over the halt time: holding position"
         if phase == "idle" and not self.simulating:
             return "halted", "waiting for a first input"
-        if self.collision is not None:
-            return "halted", self.collision.reason[:256]
+        if (hit := self.refusal()) is not None:
+            return "halted", hit.reason[:256]
         if self.simulating:
             return "simulated", "servo model" + (
                 " (Digital2Digital)" if self.mode == "Digital2Digital" else ""
@@ -308,5 +308,9 @@ class Commander:
             desired=joints(motion.pos) if motion else None,
             reported=joints(reported) if reported else None,
             detail=detail,
-            collision=as_message(self.collision, now_ns()) if self.collision else None,
+            collision=as_message(hit, now_ns()) if (hit := self.refusal()) else None,
         )
+
+    def refusal(self) -> Collision | None:
+        """The guard's refusal the arm is holding for (none once the input stopped)."""
+        return self.collision if self.sup.phase(self.clock()) == "ok" else None
