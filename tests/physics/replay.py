@@ -10,7 +10,7 @@ from services.arm_commander.config import DEFAULT
 from services.glove_ingest.replay import steps
 from shared.armmodel.guard import CollisionGuard
 from shared.recordings import Take
-from shared.schemas import ArmCommand, GloveSample, HandAngles
+from shared.schemas import ArmCommand, GloveSample, HandAngles, now_ns
 
 
 class RecordingHardware:
@@ -45,14 +45,16 @@ def replay(take: Take, guard: CollisionGuard) -> Replay:
     refused, hits = 0, set()
     for i, step in enumerate(steps([take], loop=False)):  # as glove_ingest publishes them
         t[0] += 0.02
+        # Sensed just now on the wall clock (a commander may drop samples older than
+        # ~100 ms); the commander's own clock is the simulated one.
         s = GloveSample(
             glove="g1",
             seq=i,
-            t_sense_ns=int(t[0] * 1e9),
+            t_sense_ns=now_ns(),
             hand=HandAngles.from_array(step.angles),
             source="replay",
         )
-        c.on_sample(s, int(t[0] * 1e9))
+        c.on_sample(s, now_ns())
         cmd = c.next_command()
         if cmd is None:
             continue
