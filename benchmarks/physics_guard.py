@@ -5,7 +5,7 @@ clock, a recording stand-in for the serial driver) with the scene's guard in the
 checks every command that was sent against the scene once more, pose by pose. Prints how
 often the guard held the arm (commands, takes, which link hit which object), how many sent
 commands collide (must be 0), and the guard's time per command (`CollisionGuard.path`, the
-call in the sample → frame path), p50/p99/max.
+call in the sample → frame path), p50/p99/max, on the wall clock and in CPU time.
 
     .venv/bin/python benchmarks/physics_guard.py --data ../shared/data/asl_dataglove
     .venv/bin/python benchmarks/physics_guard.py --scene my_layout.json --every 5
@@ -35,11 +35,14 @@ from tests.physics.replay import replay
 class TimedGuard(CollisionGuard):
     """The real guard, timing each path check (the commander's one call per command)."""
 
-    times_s: list[float]
+    times_s: list[float]  # wall clock
+    cpu_s: list[float]  # this thread's CPU time: what the check costs, without the waits
+    # of a loaded machine's scheduler (which the wall clock includes)
 
     def path(self, start: Sequence[float], end: Sequence[float]) -> Collision | None:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         hit = super().path(start, end)
+        self.cpu_s.append(time.thread_time() - c0)
         self.times_s.append(time.perf_counter() - t0)
         return hit
 
@@ -54,7 +57,7 @@ def main() -> None:
     logging.basicConfig(level=logging.ERROR)  # one warning per refusal otherwise
     scene = load_scene(args.scene)
     guard = TimedGuard(scene)
-    guard.times_s = []
+    guard.times_s, guard.cpu_s = [], []
     check = CollisionGuard(scene)  # a second instance: no shared cache with the one timed
     takes = load_recordings([args.data])[:: args.every]
     t0 = time.perf_counter()
@@ -72,6 +75,7 @@ def main() -> None:
         colliding_sent += sum(check.pose(c.joints.as_tuple()) is not None for c in r.sent)
     wall = time.perf_counter() - t0
     us = np.array(guard.times_s) * 1e6
+    cpu = np.array(guard.cpu_s) * 1e6
     print(f"scene: {scene.name} (clearance {scene.clearance_m * 1000:.0f} mm)")
     print(
         f"machine: {platform.node()} {platform.processor() or platform.machine()}, "
@@ -88,11 +92,12 @@ def main() -> None:
     print()
     print("| guard per command | p50 µs | p99 µs | p99.9 µs | max µs | over 1 ms | checks |")
     print("|---|---|---|---|---|---|---|")
-    print(
-        f"| CollisionGuard.path | {np.percentile(us, 50):.1f} | {np.percentile(us, 99):.1f} "
-        f"| {np.percentile(us, 99.9):.1f} | {us.max():.1f} | {int((us > 1000).sum())} "
-        f"| {len(us)} |"
-    )
+    for label, xs in (("wall clock", us), ("thread CPU time", cpu)):
+        print(
+            f"| CollisionGuard.path, {label} | {np.percentile(xs, 50):.1f} "
+            f"| {np.percentile(xs, 99):.1f} | {np.percentile(xs, 99.9):.1f} | {xs.max():.1f} "
+            f"| {int((xs > 1000).sum())} | {len(xs)} |"
+        )
     print()
     if pairs:
         print("| link | obstacle | takes |")
