@@ -18,6 +18,7 @@ from services.arm_commander import metrics
 from services.arm_commander.commander import Commander
 from services.arm_commander.config import ArmConfig
 from services.arm_commander.drivers import ArmDriver, ServoModelDriver
+from services.arm_commander.guarding import load_guard
 from services.arm_commander.latch_store import LatchStore
 from services.arm_commander.serial_link import HardwareRefused, SerialDriver
 from services.arm_commander.settings import ArmSettings
@@ -44,6 +45,7 @@ class ArmService:
         self.bus = bus
         self.settings = settings
         self.config = ArmConfig.load(settings.config_file)
+        guard = load_guard(settings.scene_file)
         self.serial: SerialDriver | None = None
         if driver is None:
             if settings.driver == "serial" and settings.port:
@@ -52,7 +54,7 @@ class ArmService:
                 )
                 driver = self.serial
             else:
-                driver = ServoModelDriver(self.config)
+                driver = ServoModelDriver(self.config, scene=guard.scene)
         self.c = Commander(
             settings.arm,
             self.config,
@@ -62,6 +64,7 @@ class ArmService:
             store=LatchStore(settings.state_dir, bus.site, settings.arm),
             max_age_s=bus.settings.max_age_ms / 1e3,
             max_gloves=settings.max_gloves,
+            guard=guard,
         )
         self._lock = asyncio.Lock()
         self._wake = asyncio.Event()
