@@ -106,6 +106,13 @@ class Bus:
         self.connected = asyncio.Event()
         self.sessions = 0
         self.inbox: Inbox | None = None
+        self._addresses = settings.addresses()
+        self._at = 0  # which of the addresses the next session tries
+
+    @property
+    def broker(self) -> tuple[str, int]:
+        """The broker this bus is (or will next be) connected to."""
+        return self._addresses[self._at]
 
     # -- registration -------------------------------------------------------------------
     def subscribe(
@@ -244,10 +251,17 @@ class Bus:
                 metrics.CONNECTED.labels(self.service).set(0)
             if self.sessions > sessions_before:
                 attempt = 0  # the link was up: start the backoff over
-            delay = random.uniform(
-                0, min(self.settings.backoff_cap_s, self.settings.backoff_base_s * 1.5**attempt)
-            )
-            attempt += 1
+            # Fail over: the next broker of the cluster at once; back off only once every
+            # broker has been tried.
+            self._at = (self._at + 1) % len(self._addresses)
+            if len(self._addresses) > 1 and (self._at != 0 or attempt == 0):
+                delay = random.uniform(0, self.settings.backoff_base_s / 5)
+            else:
+                delay = random.uniform(
+                    0,
+                    min(self.settings.backoff_cap_s, self.settings.backoff_base_s * 1.5**attempt),
+                )
+                attempt += 1
             event(log, logging.INFO, "mqtt_reconnect_in", delay_s=round(delay, 3))
             _raise_if_cancelling()
             await asyncio.sleep(delay)
@@ -281,10 +295,11 @@ class Bus:
 
     async def _session(self) -> None:
         s = self.settings
+        host, port = self.broker
         inbox = self._new_inbox()
         client = aiomqtt.Client(
-            s.host,
-            s.port,
+            host,
+            port,
             username=self._username,
             password=self._password,
             identifier=self.client_id,
@@ -315,7 +330,7 @@ class Bus:
             self.sessions += 1
             filters = list(dict.fromkeys((x.filter, x.spec.qos) for x in self._subs))
             if filters:
-                await client.subscribe(filters)
+                _check_granted(filters, await client.subscribe(filters))
             self.connected.set()
             metrics.CONNECTED.labels(self.service).set(1)
             await self.publish(
@@ -325,8 +340,8 @@ class Bus:
                 log,
                 logging.INFO,
                 "mqtt_connected",
-                host=s.host,
-                port=s.port,
+                host=host,
+                port=port,
                 client_id=self.client_id,
                 instance=self.instance,
                 subscriptions=[f for f, _ in filters],
@@ -377,12 +392,12 @@ class Bus:
                 log,
                 logging.ERROR,
                 "mqtt_refused",
-                host=self.settings.host,
-                port=self.settings.port,
+                host=self.broker[0],
+                port=self.broker[1],
                 code=code,
                 reason=str(exc),
             )
-            raise AuthRefused(self.service, self.settings.host, self.settings.port, str(exc))
+            raise AuthRefused(self.service, self.broker[0], self.broker[1], str(exc))
 
     async def _dispatch(self, topic: str, message: aiomqtt.Message) -> None:
         raw = message.payload
@@ -480,6 +495,16 @@ def _raise_if_cancelling() -> None:
     task = asyncio.current_task()
     if task is not None and task.cancelling():
         raise asyncio.CancelledError
+
+
+def _check_granted(filters: list[tuple[str, int]], granted: Any) -> None:
+    """A refused filter (SUBACK 0x80 or above) fails the session: a broker that could not set
+    up a subscription (a cluster node still electing its leaders) would otherwise leave the
+    service deaf; reconnecting (to another node) is the cure."""
+    codes = [int(getattr(g, "value", g)) for g in (granted or ())]
+    refused = [f for (f, _), c in zip(filters, codes, strict=False) if c >= 0x80]
+    if refused:
+        raise aiomqtt.MqttError(f"subscription refused for {refused}")
 
 
 def _props(expiry_s: int | None) -> Properties | None:

@@ -9,8 +9,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import Field, SecretStr
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from shared.logs import LogFormat
 
@@ -22,6 +22,11 @@ class BusSettings(BaseSettings):
 
     host: str = Field("127.0.0.1", description="broker host name or address")
     port: Annotated[int, Field(ge=1, le=65535)] = Field(1883, description="broker TCP port")
+    brokers: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="several brokers of one cluster, `host:port,host:port`; when set, it "
+        "replaces host and port, and a lost session fails over to the next",
+    )
     site: str = Field(
         "gh1", pattern=r"^[A-Za-z0-9_.-]{1,64}$", description="greenhouse id, second topic level"
     )
@@ -42,6 +47,27 @@ class BusSettings(BaseSettings):
     backoff_cap_s: Annotated[float, Field(gt=0, le=600)] = Field(
         20.0, description="reconnect backoff ceiling"
     )
+
+    @field_validator("brokers", mode="before")
+    @classmethod
+    def _split(cls, v: object) -> object:
+        return [x.strip() for x in v.split(",") if x.strip()] if isinstance(v, str) else v
+
+    @field_validator("brokers")
+    @classmethod
+    def _host_port(cls, v: list[str]) -> list[str]:
+        for item in v:
+            host, sep, port = item.rpartition(":")
+            if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+                raise ValueError(f"{item!r} is not host:port")
+        return v
+
+    def addresses(self) -> list[tuple[str, int]]:
+        """Where to connect, in order of preference."""
+        if not self.brokers:
+            return [(self.host, self.port)]
+        return [(h, int(p)) for h, _, p in (b.rpartition(":") for b in self.brokers)]
+
     max_age_ms: Annotated[float, Field(gt=0, le=60_000)] = Field(
         100.0,
         description="a sample (or prediction) sensed longer ago than this is dropped, never acted "

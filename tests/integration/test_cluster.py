@@ -1,0 +1,129 @@
+"""A three-node NATS cluster (MQTT + JetStream): one node SIGKILLed under a 10-glove stream.
+
+The services take a list of brokers and fail over; retained safety state (mode, e-stop) is
+replicated, so losing a node loses none of it. Timings here are bounds for a loaded machine;
+benchmarks/cluster_failover.py measures them.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import secrets
+import time
+from collections.abc import AsyncIterator, Iterator, Mapping
+from pathlib import Path
+
+import pytest
+
+from shared import metrics
+from shared.mqtt import Bus
+from shared.schemas import EStop, GloveSample, HandAngles, TwinMode, now_ns
+from shared.topics import ARM_ESTOP, GLOVE_SAMPLE, TWIN_MODE
+from tests.natscluster import NATS, NatsCluster
+
+pytestmark = [
+    pytest.mark.integration,
+    pytest.mark.skipif(
+        NATS is None, reason="nats-server is not installed (apt-get install nats-server)"
+    ),
+]
+HAND = HandAngles(thumb=10, index=20, middle=30, ring=20, little=10, palm_x=5, palm_y=10)
+USERS = ("twin_state", "glove_ingest", "predictor")
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NatsCluster]:
+    c = NatsCluster(tmp_path_factory.mktemp("nats"), {u: secrets.token_hex(8) for u in USERS})
+    c.start()
+    yield c
+    c.stop()
+
+
+def bus(cluster: NatsCluster, site: str, user: str, order: list[int] | None = None) -> Bus:
+    s = cluster.bus_settings(site)
+    if order is not None:
+        s = s.model_copy(update={"brokers": [cluster.brokers[i] for i in order]})
+    return Bus(user, s, username=user, password=cluster.users[user])
+
+
+@pytest.fixture
+async def glove_stream(cluster: NatsCluster, site: str) -> AsyncIterator[Bus]:
+    pub = bus(cluster, site, "glove_ingest", order=[0, 1, 2])
+
+    async def stream() -> None:
+        seq = 0
+        while True:
+            for g in range(10):
+                s = GloveSample(
+                    glove=f"g{g}", seq=seq, t_sense_ns=now_ns(), hand=HAND, source="synthetic"
+                )
+                await pub.publish(GLOVE_SAMPLE, s, glove=f"g{g}")
+            seq += 1
+            await asyncio.sleep(0.02)
+
+    async with pub:
+        await pub.wait_connected(30)
+        task = asyncio.create_task(stream())
+        yield pub
+        task.cancel()
+
+
+async def test_a_node_killed_under_a_stream_loses_no_safety_state(
+    cluster: NatsCluster, site: str, glove_stream: Bus, tmp_path: Path
+) -> None:
+    twin = bus(cluster, site, "twin_state", order=[0, 1, 2])
+    mode = TwinMode(mode="Digital2Real", version=7, t_ns=now_ns(), by="admin")
+    stop = EStop(arm="arm1", engaged=True, by="operator", reason="cluster test", t_ns=now_ns())
+    async with twin:
+        await twin.wait_connected(30)
+        assert await twin.publish(TWIN_MODE, mode)
+        assert await twin.publish(ARM_ESTOP, stop, arm="arm1")
+
+    arrivals: list[float] = []
+
+    async def on_sample(msg: GloveSample, params: Mapping[str, str]) -> None:
+        arrivals.append(time.monotonic())
+
+    sub = bus(cluster, site, "predictor", order=[0, 1, 2])
+    sub.subscribe(GLOVE_SAMPLE, on_sample, observe=True)
+    async with sub:
+        await sub.wait_connected(30)
+        async with asyncio.timeout(30):
+            while len(arrivals) < 50:
+                await asyncio.sleep(0.05)
+        # Kill the node the subscriber is on (the publisher may be there too).
+        victim = next(i for i, n in enumerate(cluster.nodes) if n.mqtt == sub.broker[1])
+        dropped0 = metrics.DROPPED.labels(
+            "glove_ingest", "glove_sample", "disconnected"
+        )._value.get()
+        t_kill = time.monotonic()
+        cluster.kill(victim)  # SIGKILL: no goodbye to anyone
+        async with asyncio.timeout(60):
+            while not arrivals or arrivals[-1] <= t_kill + 0.5:
+                await asyncio.sleep(0.05)
+        resumed_s = arrivals[-1] - t_kill
+        assert sub.broker[1] != cluster.nodes[victim].mqtt  # failed over to another node
+        assert glove_stream.broker[1] != cluster.nodes[victim].mqtt
+        lost = metrics.DROPPED.labels("glove_ingest", "glove_sample", "disconnected")._value.get()
+        print(
+            f"stream resumed {resumed_s:.1f} s after the kill; {lost - dropped0:.0f} counted lost"
+        )
+        assert resumed_s < 45  # the goal (≤ 5 s) is benchmarked, not asserted on a shared machine
+
+    # A newcomer on a surviving node still gets the retained safety state, intact.
+    got: dict[str, object] = {}
+
+    async def keep(msg: TwinMode | EStop, params: Mapping[str, str]) -> None:
+        got[type(msg).__name__] = msg
+
+    late = bus(cluster, site, "predictor", order=[i for i in range(3) if i != victim])
+    late.subscribe(TWIN_MODE, keep)  # type: ignore[arg-type]
+    late.subscribe(ARM_ESTOP, keep, arm="arm1")  # type: ignore[arg-type]
+    async with late:
+        await late.wait_connected(30)
+        end = time.monotonic() + 30
+        while len(got) < 2 and time.monotonic() < end:
+            await asyncio.sleep(0.05)
+    assert got == {"TwinMode": mode, "EStop": stop}
+    cluster.restart(victim)
+    cluster.wait_ready(60)
