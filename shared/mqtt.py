@@ -138,9 +138,19 @@ class Bus:
             self._spawn(self._subscribe_late(client, topic_filter, spec.qos))
         return topic_filter
 
+    def unsubscribe(self, topic_filter: str) -> None:
+        """Stop handling (and receiving) a filter registered with `subscribe`."""
+        self._subs = [x for x in self._subs if x.filter != topic_filter]
+        client = self._client
+        if client is not None and self.connected.is_set():
+            self._spawn(self._unsubscribe_late(client, topic_filter))
+
     def on_connect(self, hook: Hook) -> None:
-        """Run `hook` after every (re)connect and subscribe: re-publish safety state."""
+        """Run `hook` after every (re)connect and subscribe: re-publish safety state. When
+        the session is already up, it runs now too."""
         self._hooks.append(hook)
+        if self.connected.is_set():
+            self._spawn(hook())
 
     # -- publishing ---------------------------------------------------------------------
     async def publish(self, spec: TopicSpec[M], payload: M, **params: str) -> bool:
@@ -373,6 +383,10 @@ class Bus:
     async def _subscribe_late(self, client: aiomqtt.Client, topic_filter: str, qos: int) -> None:
         with contextlib.suppress(aiomqtt.MqttError):
             await client.subscribe(topic_filter, qos=qos)
+
+    async def _unsubscribe_late(self, client: aiomqtt.Client, topic_filter: str) -> None:
+        with contextlib.suppress(aiomqtt.MqttError):
+            await client.unsubscribe(topic_filter)
 
     async def _say_offline(self, client: aiomqtt.Client) -> None:
         with contextlib.suppress(aiomqtt.MqttError):

@@ -18,6 +18,7 @@ from shared.schemas import (
     ArmState,
     ArmTarget,
     EStop,
+    GloveOnline,
     GloveSample,
     GreenhouseAlert,
     GreenhouseCommand,
@@ -121,6 +122,18 @@ GLOVE_SAMPLE = TopicSpec(
     lane="data",
     identity=(("glove", "glove"),),
     stamp="t_sense_ns",
+)
+GLOVE_ONLINE = TopicSpec(
+    "glove_online",
+    "glove/{glove}/online",
+    GloveOnline,
+    1,
+    True,
+    None,
+    "glove_ingest",
+    "A glove being served (retained): how predictor shards learn the ids they own.",
+    lane="control",
+    identity=(("glove", "glove"),),
 )
 GLOVE_PREDICTED = TopicSpec(
     "glove_predicted",
@@ -302,6 +315,7 @@ GREENHOUSE_ALERT = TopicSpec(
 
 CATALOGUE: tuple[TopicSpec[Message], ...] = (
     GLOVE_SAMPLE,
+    GLOVE_ONLINE,
     GLOVE_PREDICTED,
     ARM_COMMAND,
     ARM_STATE,

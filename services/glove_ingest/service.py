@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import functools
 import logging
 from pathlib import Path
@@ -19,7 +20,8 @@ from shared.errors import GreentwinError
 from shared.logs import event
 from shared.mqtt import Bus
 from shared.recordings import RecordingError, Take, load_recordings
-from shared.schemas import now_ns
+from shared.schemas import GloveOnline, now_ns
+from shared.topics import GLOVE_ONLINE
 
 log = logging.getLogger("greentwin.glove_ingest")
 # Publishes in flight at once when one task serves many gloves: enough for the client to
@@ -82,8 +84,37 @@ def check(settings: GloveSettings) -> None:
         takes_of(settings)
 
 
+def announce(bus: Bus, gloves: list[str]) -> None:
+    """Retained `glove/{g}/online` for every glove served, after every connect: predictor
+    shards learn the ids they own from it (shared/partition.py)."""
+
+    async def online() -> None:
+        for g in gloves:
+            msg = GloveOnline(glove=g, state="online", t_ns=now_ns())
+            await bus.publish(GLOVE_ONLINE, msg, glove=g)
+
+    bus.on_connect(online)
+
+
+async def say_gloves_offline(bus: Bus, gloves: list[str]) -> None:
+    """On a clean stop: the shards drop these gloves at once."""
+    for g in gloves:
+        msg = GloveOnline(glove=g, state="offline", t_ns=now_ns())
+        await asyncio.wait_for(bus.publish(GLOVE_ONLINE, msg, glove=g), 1.0)
+
+
 async def run(bus: Bus, settings: GloveSettings) -> None:
     event(log, logging.INFO, "glove_ingest_start", source=settings.source, gloves=settings.gloves)
+    gloves = glove_ids(settings)
+    announce(bus, gloves)
+    try:
+        await _serve(bus, settings)
+    finally:
+        with contextlib.suppress(Exception, asyncio.CancelledError):
+            await asyncio.shield(say_gloves_offline(bus, gloves))
+
+
+async def _serve(bus: Bus, settings: GloveSettings) -> None:
     async with asyncio.TaskGroup() as tg:
         if settings.source == "serial":
             tg.create_task(run_serial(bus, settings), name="glove_ingest.serial")

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
-import zlib
 from collections.abc import Sequence
 
 from services.predictor.data import SAMPLE_MS
+from shared.partition import shard_of
+
+__all__ = ["shard_of", "steps_for"]  # shard_of: one hash for every shard, in shared/
 
 
 def steps_for(horizon_ms: float, supported: Sequence[int]) -> int:
@@ -15,8 +17,3 @@ def steps_for(horizon_ms: float, supported: Sequence[int]) -> int:
     lo, hi = min(supported), max(supported)
     k = min(max(k, lo), hi)
     return min(supported, key=lambda h: (abs(h - k), h))
-
-
-def shard_of(glove: str, n: int) -> int:
-    """A stable shard for a glove id (CRC-32, the same in every process and run)."""
-    return zlib.crc32(glove.encode()) % n

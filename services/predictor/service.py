@@ -18,13 +18,14 @@ import numpy as np
 
 from services.predictor import metrics as pm
 from services.predictor.engine import ModelBook, predict_deg, to_message_range
-from services.predictor.horizon import shard_of, steps_for
+from services.predictor.horizon import steps_for
 from services.predictor.model import PredictorModel
 from services.predictor.online import OnlineAdapter
 from services.predictor.settings import PredictorSettings
 from services.predictor.window import GloveWindow, Push
 from shared.logs import event
 from shared.mqtt import Bus
+from shared.partition import GlovePartition
 from shared.schemas import GloveSample, HandAngles, Hop, LatencyEstimate, Prediction, now_ns
 from shared.topics import GLOVE_PREDICTED, GLOVE_SAMPLE, PROBE_ESTIMATE
 
@@ -51,6 +52,7 @@ class Predictor:
         self.windows: dict[str, GloveWindow] = {}
         self.pending: dict[str, _Pending] = {}
         self._seen: dict[str, int] = {}  # glove → when it last sent a sample (ns)
+        self.partition: GlovePartition | None = None
         self.ready = asyncio.Event()
         self.horizon_ms = (
             settings.horizon_ms if settings.horizon_ms is not None else settings.default_horizon_ms
@@ -60,7 +62,12 @@ class Predictor:
         pm.HORIZON.labels(self.name).set(self.horizon_ms)
 
     def register(self) -> None:
-        self.bus.subscribe(GLOVE_SAMPLE, self.on_sample)
+        if self.n_shards > 1:
+            # Only this shard's gloves reach this process (shared/partition.py).
+            self.partition = GlovePartition(self.bus, self.shard, self.n_shards, self.on_sample)
+            self.partition.register()
+        else:
+            self.bus.subscribe(GLOVE_SAMPLE, self.on_sample)
         self.bus.subscribe(PROBE_ESTIMATE, self.on_estimate, link=self.settings.link)
 
     async def serve(self) -> None:
@@ -76,8 +83,6 @@ class Predictor:
         if glove != params.get("glove"):
             pm.SAMPLES.labels(self.name, "topic_mismatch").inc()
             event(log, logging.WARNING, "sample_topic_mismatch", glove=glove, topic=params)
-            return
-        if shard_of(glove, self.n_shards) != self.shard:
             return
         win = self.windows.get(glove)
         if win is None:

@@ -14,7 +14,7 @@ from shared.schemas.arm import (
 from shared.schemas.greenhouse import GreenhouseAlert, GreenhouseCommand, GreenhouseTelemetry
 from shared.schemas.hand import FINGERS, JOINTS, GloveSample, HandAngles, Prediction
 from shared.schemas.probe import LatencyEstimate, ProbeEcho, ProbePing
-from shared.schemas.status import ServiceStatus
+from shared.schemas.status import GloveOnline, ServiceStatus
 from shared.schemas.twin import (
     MODES,
     ArmView,
@@ -40,6 +40,7 @@ __all__ = [
     "ArmTarget",
     "ArmView",
     "EStop",
+    "GloveOnline",
     "GloveSample",
     "GreenhouseAlert",
     "GreenhouseCommand",

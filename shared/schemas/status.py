@@ -14,3 +14,12 @@ class ServiceStatus(Message):
     state: Literal["online", "offline"]
     t_ns: TimestampNs
     version: str = ""
+
+
+class GloveOnline(Message):
+    """Retained on glove/{glove}/online: a glove is being served (its id, for shards to learn)."""
+
+    v: Literal[1] = SCHEMA_VERSION
+    glove: Ident
+    state: Literal["online", "offline"]
+    t_ns: TimestampNs

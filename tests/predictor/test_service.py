@@ -23,8 +23,16 @@ from services.predictor.settings import PredictorSettings
 from shared.broker import MosquittoBroker
 from shared.mqtt import Bus
 from shared.recordings import read_take
-from shared.schemas import GloveSample, HandAngles, Hop, LatencyEstimate, Prediction, now_ns
-from shared.topics import GLOVE_PREDICTED, GLOVE_SAMPLE, PROBE_ESTIMATE
+from shared.schemas import (
+    GloveOnline,
+    GloveSample,
+    HandAngles,
+    Hop,
+    LatencyEstimate,
+    Prediction,
+    now_ns,
+)
+from shared.topics import GLOVE_ONLINE, GLOVE_PREDICTED, GLOVE_SAMPLE, PROBE_ESTIMATE
 from tests.conftest import BusFactory
 from tests.predictor.conftest import FIXTURE
 
@@ -219,24 +227,48 @@ async def test_two_shard_processes_split_gloves_none_lost_or_doubled(
         pub = await make_bus("ingest", user="glove_ingest")
         gloves = [f"g{i}" for i in range(8)]
         assert {shard_of(g, 2) for g in gloves} == {0, 1}
-        n = 22
-        for seq in range(n):
-            for g in gloves:
-                await pub.publish(GLOVE_SAMPLE, sample(g, seq), glove=g)
-            await asyncio.sleep(0.01)
+        for g in gloves:  # what glove_ingest announces: the shards learn their gloves from it
+            online = GloveOnline(glove=g, state="online", t_ns=now_ns())
+            await pub.publish(GLOVE_ONLINE, online, glove=g)
+
+        async def stream(seqs: range) -> None:
+            for seq in seqs:
+                for g in gloves:
+                    await pub.publish(GLOVE_SAMPLE, sample(g, seq), glove=g)
+                await asyncio.sleep(0.01)
+
+        # Until both shards subscribed to their gloves (each prediction names its glove).
+        seq = 0
         async with asyncio.timeout(30):
-            while {m.glove for m in inbox.items if m.seq == n - 1} != set(gloves):
+            while {m.glove for m in inbox.items} != set(gloves):
+                await stream(range(seq, seq + 1))
+                seq += 1
+        start, n = seq + 100, 22
+        await stream(range(start, start + n))
+        async with asyncio.timeout(30):
+            while {m.glove for m in inbox.items if m.seq == start + n - 1} != set(gloves):
                 await asyncio.sleep(0.02)
         await asyncio.sleep(0.3)
-        pairs = [(m.glove, m.seq) for m in inbox.items]
-        assert len(pairs) == len(set(pairs))  # none doubled: each glove has one shard
+        run = [(m.glove, m.seq) for m in inbox.items if m.seq >= start]
+        assert len(run) == len(set(run))  # none doubled: each glove has one shard
         # None lost below the load limit; a shard that falls behind (this machine is shared)
         # acts on the newest sample of each glove and counts the rest as superseded or stale,
         # so only the newest of each glove is certain here.
-        assert len(pairs) >= n * len(gloves) // 2
-        last = [m for m in inbox.items if m.seq == n - 1]
+        assert len(run) >= n * len(gloves) // 2
+        last = [m for m in inbox.items if m.seq == start + n - 1]
         assert len(last) == len(gloves)
         assert all(m.predictor == "ddpg" and m.horizon_ms == 40.0 for m in last)
+
+        # Shard 1 stops: shard 0 takes its gloves over (and holds until their windows fill).
+        procs[1].send_signal(signal.SIGTERM)
+        procs[1].wait(15)
+        takeover = seq = start + n + 100
+        async with asyncio.timeout(30):
+            while {m.glove for m in inbox.items if m.seq >= takeover} != set(gloves):
+                await stream(range(seq, seq + 1))
+                seq += 1
+        taken = [(m.glove, m.seq) for m in inbox.items if m.seq >= takeover]
+        assert len(taken) == len(set(taken))  # still none doubled
     finally:
         for proc in procs:
             proc.send_signal(signal.SIGTERM)
