@@ -28,9 +28,9 @@ from services.predictor.settings import DEFAULT_MODEL
 from shared.broker import MosquittoBroker
 from shared.mqtt import Bus, hold
 from shared.recordings import load_recordings
-from shared.schemas import GloveSample, HandAngles, Prediction, ServiceStatus, now_ns
+from shared.schemas import GloveOnline, GloveSample, HandAngles, Prediction, ServiceStatus, now_ns
 from shared.settings import BusSettings
-from shared.topics import GLOVE_PREDICTED, GLOVE_SAMPLE, STATUS
+from shared.topics import GLOVE_ONLINE, GLOVE_PREDICTED, GLOVE_SAMPLE, STATUS
 
 ROOT = Path(__file__).resolve().parents[1]
 TAKES = [t.angles for t in load_recordings([ROOT / "tests" / "fixtures" / "asl_small"], "dynamic")]
@@ -71,6 +71,10 @@ async def publish_loop(host: str, port: int, password: str, gloves: int, seconds
     pub = Bus("bench-pub", settings, username="glove_ingest", password=password)
     task = asyncio.create_task(hold(pub))
     await pub.wait_connected()
+    for g in range(gloves):  # as glove_ingest does: shards learn their gloves from this
+        on = GloveOnline(glove=f"g{g}", state="online", t_ns=now_ns())
+        await pub.publish(GLOVE_ONLINE, on, glove=f"g{g}")
+    await asyncio.sleep(1.0)  # the shards subscribe to their gloves
     t0 = time.monotonic()
     tick = 0
     while time.monotonic() - t0 < seconds:
@@ -116,7 +120,8 @@ async def drive(
 
     async def on_status(msg: ServiceStatus, params: Mapping[str, str]) -> None:
         if msg.state == "online":
-            online.add(params["service"])
+            inst = params["instance"]
+            online.add(params["service"] if inst == "main" else f"{params['service']}-{inst}")
         if want <= online:
             all_online.set()
 
