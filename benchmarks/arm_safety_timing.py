@@ -18,7 +18,7 @@ import numpy as np
 
 from services.arm_commander.service import ArmService
 from services.arm_commander.settings import ArmSettings
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.mqtt import Bus
 from shared.schemas import ArmCommand, ArmState, EStop, GloveSample, HandAngles, TwinMode, now_ns
 from shared.settings import BusSettings

@@ -28,7 +28,7 @@ import numpy as np
 
 from services.glove_ingest import frames
 from services.glove_ingest.synthetic import synthetic_frame
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.mqtt import Bus
 from shared.schemas import GloveSample, HandAngles, now_ns
 from shared.settings import BusSettings
@@ -166,7 +166,7 @@ async def replay_case(
     broker: MosquittoBroker, tmp: Path, seconds: float, gloves: int
 ) -> dict[str, object]:
     """The ingest's own publish rate from its /metrics; latency on one glove's topic."""
-    from shared.broker import free_port
+    from services.stack.broker import free_port
 
     site = f"br{gloves}x{os.getpid()}"
     sub = Collector()

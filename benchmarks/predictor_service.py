@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from services.predictor.settings import DEFAULT_MODEL
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.mqtt import Bus
 from shared.recordings import load_recordings
 from shared.schemas import GloveSample, HandAngles, Prediction, ServiceStatus, now_ns

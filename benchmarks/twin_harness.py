@@ -18,7 +18,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from shared.broker import MosquittoBroker, free_port
+from services.stack.broker import MosquittoBroker, free_port
 from shared.mqtt import Bus
 from shared.recordings import read_take
 from shared.schemas import GloveSample, HandAngles, now_ns

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from playwright.async_api import async_playwright
 from twin_harness import VIEWER, pct, publish_samples, stack
 
-from services.twin_state.browser import HEADLESS_ARGS, chromium_binary
+from services.stack.browser import HEADLESS_ARGS, chromium_binary
 
 CHROMIUM = chromium_binary() or "/usr/bin/chromium"
 ARGS = list(HEADLESS_ARGS)

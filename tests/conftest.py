@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.broker import MosquittoBroker, mosquitto_binary
+from services.stack.broker import MosquittoBroker, mosquitto_binary
 from shared.mqtt import Bus
 from shared.settings import BusSettings
 

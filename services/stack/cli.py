@@ -1,28 +1,69 @@
-"""The `greentwin up` command."""
+"""The `greentwin` command: `up`, `docs`, `version`, and one sub-command group per service
+(each from that service's `cli.py`) plus the experiments (`experiment_cli.py`)."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import importlib
 import signal
 import sys
 from pathlib import Path
+from typing import Annotated, Literal
 
 import typer
 
+from services.stack import docgen
 
+app = typer.Typer(
+    name="greentwin",
+    help="Digital twin of a glove-controlled robotic arm in a hydroponic greenhouse.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+
+
+@app.command()
+def docs(
+    check: Annotated[bool, typer.Option(help="only report stale files; exit 1 if any")] = False,
+) -> None:
+    """Regenerate docs/topics.md, docs/schemas/*.json, docs/configuration.md and
+    mosquitto/acl from the models, the topic catalogue and the settings."""
+    if check:
+        stale = docgen.stale()
+        for path in stale:
+            typer.echo(f"stale: {path}")
+        raise typer.Exit(1 if stale else 0)
+    for path in docgen.write():
+        typer.echo(f"wrote {path}")
+
+
+@app.command()
+def version() -> None:
+    """Print the installed version."""
+    from importlib.metadata import version as v
+
+    typer.echo(v("greentwin"))
+
+
+@app.command("up")
 def up_command(
-    duration: float | None = typer.Option(None, help="stop after this many seconds"),
-    recording: Path | None = typer.Option(
-        None, help="a take CSV, person folder or data dir to replay (default: a real one)"
-    ),
-    site: str = typer.Option("gh1", help="greenhouse id (second topic level)"),
-    nodered: bool = typer.Option(True, help="start Node-RED when it is installed"),
-    greenhouse: bool = typer.Option(True, help="start the greenhouse simulator"),
-    ready_timeout: float = typer.Option(120.0, help="seconds to wait for every service"),
-    broker: str = typer.Option(
-        "auto", help="mosquitto, embedded (amqtt, MQTT 3.1.1) or auto (Mosquitto when installed)"
-    ),
+    duration: Annotated[float | None, typer.Option(help="stop after this many seconds")] = None,
+    recording: Annotated[
+        Path | None,
+        typer.Option(help="a take CSV, person folder or data dir to replay (default: a real one)"),
+    ] = None,
+    site: Annotated[str, typer.Option(help="greenhouse id (second topic level)")] = "gh1",
+    nodered: Annotated[bool, typer.Option(help="start Node-RED when it is installed")] = True,
+    greenhouse: Annotated[bool, typer.Option(help="start the greenhouse simulator")] = True,
+    ready_timeout: Annotated[float, typer.Option(help="seconds to wait for every service")] = 120.0,
+    broker: Annotated[
+        Literal["auto", "mosquitto", "embedded"],
+        typer.Option(
+            help="mosquitto, embedded (amqtt, MQTT 3.1.1, no users or ACLs) or auto "
+            "(Mosquitto when installed)"
+        ),
+    ] = "auto",
 ) -> None:
     """Start the broker, the five services, the greenhouse and Node-RED on this machine."""
     from services.stack.up import up
@@ -45,9 +86,34 @@ def up_command(
                 greenhouse=greenhouse,
                 ready_timeout_s=ready_timeout,
                 say=say,
+                broker_kind=broker,
             )
         )
 
     with contextlib.suppress(KeyboardInterrupt):
         asyncio.run(main())
     sys.exit(result[0] if result else 0)
+
+
+# Each service contributes one sub-command group from its `cli.py`, whose module-level
+# imports stay light (torch and friends are imported inside the commands).
+GROUPS: dict[str, str] = {
+    "glove": "services.glove_ingest.cli",
+    "predictor": "services.predictor.cli",
+    "arm": "services.arm_commander.cli",
+    "twin": "services.twin_state.cli",
+    "probe": "services.latency_probe.cli",
+    "experiment": "services.stack.experiment_cli",
+}
+for _name, _module in GROUPS.items():
+    try:
+        _mod = importlib.import_module(_module)
+    except ModuleNotFoundError as _exc:
+        if _exc.name is None or not _module.startswith(_exc.name):
+            raise  # a real missing dependency inside the module, not an absent group
+        continue
+    app.add_typer(_mod.app, name=_name)
+
+
+if __name__ == "__main__":
+    app()

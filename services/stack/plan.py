@@ -10,7 +10,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from shared.broker import REPO_ROOT
+from services.stack.broker import REPO_ROOT
 
 # service → (module, MQTT user, env prefix)
 SERVICES: dict[str, tuple[str, str, str]] = {
@@ -67,20 +67,28 @@ def command(module: str, python: str = "python") -> tuple[str, ...]:
     return (python, "-m", module)
 
 
-def plan(cfg: StackConfig) -> list[Proc]:
-    bus = {
-        "GREENTWIN_MQTT_HOST": cfg.broker_host,
-        "GREENTWIN_MQTT_PORT": str(cfg.broker_port),
-        "GREENTWIN_MQTT_SITE": cfg.site,
-        "GREENTWIN_MQTT_PROTOCOL": cfg.protocol,
+def bus_env(host: str, port: int, site: str, protocol: str = "5") -> dict[str, str]:
+    """Where every service finds the broker (`GREENTWIN_MQTT_*`)."""
+    return {
+        "GREENTWIN_MQTT_HOST": host,
+        "GREENTWIN_MQTT_PORT": str(port),
+        "GREENTWIN_MQTT_SITE": site,
+        "GREENTWIN_MQTT_PROTOCOL": protocol,
     }
 
-    def creds(user: str, prefix: str) -> dict[str, str]:
-        return {
-            f"{prefix}MQTT_USERNAME": user,
-            f"{prefix}MQTT_PASSWORD": cfg.passwords[user],
-            f"{prefix}LOG_FORMAT": "text",
-        }
+
+def login_env(service: str, password: str, log_format: str = "text") -> dict[str, str]:
+    """A service's own broker login and log format (`GREENTWIN_<SERVICE>_*`)."""
+    _module, user, prefix = (SERVICES | EXTRAS)[service]
+    return {
+        f"{prefix}MQTT_USERNAME": user,
+        f"{prefix}MQTT_PASSWORD": password,
+        f"{prefix}LOG_FORMAT": log_format,
+    }
+
+
+def plan(cfg: StackConfig) -> list[Proc]:
+    bus = bus_env(cfg.broker_host, cfg.broker_port, cfg.site, cfg.protocol)
 
     own: dict[str, dict[str, str]] = {
         "glove_ingest": {
@@ -115,8 +123,8 @@ def plan(cfg: StackConfig) -> list[Proc]:
     wanted = dict(SERVICES)
     if cfg.greenhouse:
         wanted.update(EXTRAS)
-    for name, (module, user, prefix) in wanted.items():
-        env = {**bus, **creds(user, prefix), **own[name]}
+    for name, (module, user, _prefix) in wanted.items():
+        env = {**bus, **login_env(name, cfg.passwords[user]), **own[name]}
         procs.append(Proc(name, command(module, cfg.python), env, urls.get(name)))
     if cfg.nodered and (REPO_ROOT / "nodered" / "node_modules" / ".bin" / "node-red").exists():
         procs.append(

@@ -9,7 +9,7 @@ import ctypes
 import os
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,17 +38,22 @@ class Supervisor:
         *,
         max_restarts: int = 3,
         grace_s: float = 10.0,
+        cwd: Path | None = None,
     ) -> None:
         self.children = [Child(p, log_dir / f"{p.name}.log") for p in procs]
         self.say = say
         self.max_restarts = max_restarts
         self.grace_s = grace_s
+        self.cwd = cwd
         self.stopping = False
         log_dir.mkdir(parents=True, exist_ok=True)
         self._watchers: list[asyncio.Task[None]] = []
 
-    async def start(self) -> None:
+    async def start(self, only: Collection[str] | None = None) -> None:
+        """Start every child not yet started (or only those named), in the plan's order."""
         for child in self.children:
+            if child.proc is not None or (only is not None and child.spec.name not in only):
+                continue
             await self._spawn(child)
             self._watchers.append(asyncio.create_task(self._watch(child), name=child.spec.name))
 
@@ -58,6 +63,7 @@ class Supervisor:
             child.proc = await asyncio.create_subprocess_exec(
                 *child.spec.argv,
                 env={**os.environ, **child.spec.env},
+                cwd=self.cwd,
                 stdout=log,
                 stderr=asyncio.subprocess.STDOUT,
                 stdin=asyncio.subprocess.DEVNULL,
@@ -88,16 +94,24 @@ class Supervisor:
     def given_up(self) -> list[str]:
         return [c.spec.name for c in self.children if c.given_up]
 
+    def running(self) -> list[str]:
+        return [c.spec.name for c in self.children if c.proc and c.proc.returncode is None]
+
     def dead(self) -> list[str]:
         return [c.spec.name for c in self.children if c.proc and c.proc.returncode is not None]
 
-    async def stop(self) -> None:
+    async def stop(self, *, one_by_one: bool = False) -> None:
+        """Stop in reverse order: all signalled at once, or (`one_by_one`) each only after
+        the one started after it has exited, so nothing downstream is cut off mid-flight."""
         self.stopping = True
+        if not one_by_one:
+            for child in reversed(self.children):
+                if child.proc and child.proc.returncode is None:
+                    _signal_group(child.proc, signal.SIGTERM)
         for child in reversed(self.children):
             if child.proc and child.proc.returncode is None:
-                _signal_group(child.proc, signal.SIGTERM)
-        for child in reversed(self.children):
-            if child.proc and child.proc.returncode is None:
+                if one_by_one:
+                    _signal_group(child.proc, signal.SIGTERM)
                 try:
                     await asyncio.wait_for(child.proc.wait(), self.grace_s)
                 except TimeoutError:

@@ -12,10 +12,16 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Literal
 
+from services.stack.broker import (
+    REPO_ROOT,
+    SERVICE_USERS,
+    MosquittoBroker,
+    free_port,
+    mosquitto_binary,
+)
+from services.stack.embedded_broker import EmbeddedBroker, amqtt_available
 from services.stack.plan import SERVICES, StackConfig, plan
 from services.stack.supervisor import Say, Supervisor
-from shared.broker import REPO_ROOT, SERVICE_USERS, MosquittoBroker, free_port, mosquitto_binary
-from shared.embedded_broker import EmbeddedBroker, amqtt_available
 from shared.mqtt import Bus
 from shared.schemas import ServiceStatus
 from shared.settings import BusSettings

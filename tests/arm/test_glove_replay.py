@@ -13,7 +13,7 @@ import pytest
 
 from services.arm_commander.config import DEFAULT
 from services.arm_commander.settings import ArmSettings
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.schemas import ARM_JOINTS, ArmJoints
 from shared.topics import TWIN_MODE
 from tests.arm.conftest import FIXTURES, StartArm

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from services.arm_commander.settings import ArmSettings
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.schemas import GloveSample, HandAngles, now_ns
 from shared.topics import ARM_COMMAND, ARM_STATE, GLOVE_SAMPLE, STATUS, TWIN_ARM_TARGET, TWIN_MODE
 from tests.arm.conftest import Inbox, StartArm
@@ -117,7 +117,7 @@ async def test_estop_from_the_console_latches_the_arm_and_resets_it(
         proc = await asyncio.create_subprocess_exec(
             sys.executable,
             "-m",
-            "shared.cli",
+            "services.stack.cli",
             "arm",
             "estop",
             *args,

@@ -24,7 +24,7 @@ from tests.glove.vectors import ROOT
 pytestmark = pytest.mark.integration
 OPEN = (2300, 2250, 2200, 2150, 2100)
 CLOSED = (800, 750, 700, 650, 600)
-GREENTWIN = [sys.executable, "-m", "shared.cli", "glove"]
+GREENTWIN = [sys.executable, "-m", "services.stack.cli", "glove"]
 
 
 class Streamer:

@@ -15,8 +15,8 @@ from services.glove_ingest import frames, metrics
 from services.glove_ingest.service import run
 from services.glove_ingest.settings import GloveSettings
 from services.glove_ingest.synthetic import synthetic_frame
+from services.stack.broker import MosquittoBroker
 from shared import metrics as bus_metrics
-from shared.broker import MosquittoBroker
 from shared.handmath import angle_from_fi
 from shared.topics import GLOVE_SAMPLE
 from tests.conftest import BusFactory

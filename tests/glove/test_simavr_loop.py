@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.handmath import PalmTiltFilter, angle_from_fi
 from shared.topics import GLOVE_SAMPLE
 from tests.conftest import BusFactory

@@ -8,8 +8,8 @@ from collections.abc import Mapping
 
 import pytest
 
+from services.stack.broker import MosquittoBroker
 from shared import metrics
-from shared.broker import MosquittoBroker
 from shared.errors import AuthRefused
 from shared.mqtt import Bus
 from shared.schemas import ArmCommand, ArmJoints, GloveSample, HandAngles, ServiceStatus, now_ns

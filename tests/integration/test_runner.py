@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 
 pytestmark = pytest.mark.integration
 

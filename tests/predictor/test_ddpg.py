@@ -100,7 +100,7 @@ def test_direct_actor_call_matches_sb3_predict() -> None:
 def test_evaluate_cli_writes_the_interface_json(tmp_path: Path) -> None:
     out = tmp_path / "eval.json"
     cmd = [
-        sys.executable, "-m", "shared.cli", "predictor", "evaluate",
+        sys.executable, "-m", "services.stack.cli", "predictor", "evaluate",
         "--train", str(FIXTURE / "001"), "--train", str(FIXTURE / "002"),
         "--test", str(FIXTURE / "003"), "--signs", "dynamic", "--horizons", "20,60",
         "--predictors", "hold,constant_velocity,kalman,linear", "--json", str(out),
@@ -130,7 +130,7 @@ def test_evaluate_cli_writes_the_interface_json(tmp_path: Path) -> None:
 
 def test_evaluate_cli_rejects_an_unknown_predictor(tmp_path: Path) -> None:
     cmd = [
-        sys.executable, "-m", "shared.cli", "predictor", "evaluate",
+        sys.executable, "-m", "services.stack.cli", "predictor", "evaluate",
         "--train", str(FIXTURE / "001"), "--test", str(FIXTURE / "003"),
         "--predictors", "hold,oracle",
     ]  # fmt: skip
@@ -141,7 +141,7 @@ def test_evaluate_cli_rejects_an_unknown_predictor(tmp_path: Path) -> None:
 def test_train_cli_writes_a_model_file_with_its_provenance(tmp_path: Path) -> None:
     out = tmp_path / "m.pt"
     cmd = [
-        sys.executable, "-m", "shared.cli", "predictor", "train",
+        sys.executable, "-m", "services.stack.cli", "predictor", "train",
         "--data", str(FIXTURE), "--out", str(out), "--steps", "200", "--horizons", "20,60",
     ]  # fmt: skip
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)

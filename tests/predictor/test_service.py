@@ -20,7 +20,7 @@ from services.predictor.horizon import shard_of
 from services.predictor.model import PredictorModel
 from services.predictor.service import Predictor
 from services.predictor.settings import PredictorSettings
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.mqtt import Bus
 from shared.recordings import read_take
 from shared.schemas import GloveSample, HandAngles, Hop, LatencyEstimate, Prediction, now_ns

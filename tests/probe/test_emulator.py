@@ -138,14 +138,14 @@ async def test_the_emulate_command_relays_until_interrupted() -> None:
     import signal
     import sys
 
-    from shared.broker import REPO_ROOT, free_port
+    from services.stack.broker import REPO_ROOT, free_port
 
     async with Sink() as sink:
         port = free_port()
         proc = await asyncio.create_subprocess_exec(
             sys.executable,
             "-m",
-            "shared.cli",
+            "services.stack.cli",
             "probe",
             "emulate",
             "--upstream-port",

@@ -16,7 +16,7 @@ from services.latency_probe.emulator import Relay
 from services.latency_probe.netmodel import PAPER_ONE_WAY_MS, preset
 from services.latency_probe.service import Probe, run
 from services.latency_probe.settings import ProbeSettings
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.mqtt import Bus
 from shared.schemas import GloveSample, HandAngles, Hop, LatencyEstimate, Prediction
 from shared.settings import BusSettings

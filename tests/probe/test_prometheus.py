@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.broker import REPO_ROOT, MosquittoBroker, free_port
+from services.stack.broker import REPO_ROOT, MosquittoBroker, free_port
 from shared.schemas import GloveSample, HandAngles, Hop, now_ns
 from shared.topics import GLOVE_SAMPLE
 from tests.conftest import BusFactory

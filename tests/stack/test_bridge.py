@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.schemas import ArmJoints, ArmTarget, GloveSample, HandAngles, TwinState, now_ns
 from shared.topics import GLOVE_SAMPLE, TWIN_ARM_TARGET, TWIN_STATE
 from tests.conftest import BusFactory

@@ -13,8 +13,8 @@ from typing import Any
 import pytest
 import yaml
 
+from services.stack.broker import REPO_ROOT, SERVICE_USERS
 from services.stack.plan import SERVICES, StackConfig, plan
-from shared.broker import REPO_ROOT, SERVICE_USERS
 from shared.settings import ServiceSettings
 
 FILES = ["docker-compose.yml", "docker-compose.cloud.yml", "docker-compose.edge.yml"]

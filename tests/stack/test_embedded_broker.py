@@ -7,7 +7,7 @@ from collections.abc import Iterator, Mapping
 
 import pytest
 
-from shared.embedded_broker import EmbeddedBroker, amqtt_available
+from services.stack.embedded_broker import EmbeddedBroker, amqtt_available
 from shared.mqtt import Bus
 from shared.schemas import GloveSample, HandAngles, Message, TwinMode, now_ns
 from shared.settings import BusSettings

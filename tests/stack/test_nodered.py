@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.broker import REPO_ROOT, MosquittoBroker, free_port
+from services.stack.broker import REPO_ROOT, MosquittoBroker, free_port
 from shared.schemas import GreenhouseAlert, GreenhouseCommand, GreenhouseTelemetry, now_ns
 from shared.topics import GREENHOUSE_ALERT, GREENHOUSE_COMMAND, GREENHOUSE_TELEMETRY
 from tests.conftest import BusFactory

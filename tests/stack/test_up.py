@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
+from services.stack.broker import REPO_ROOT
 from services.stack.plan import Proc
 from services.stack.supervisor import Supervisor
-from shared.broker import REPO_ROOT
 
 
 async def test_a_dying_process_is_reported_and_restarted(tmp_path: Path) -> None:
@@ -82,15 +82,17 @@ def _state(pid: int) -> str:
         return "Z"
 
 
+GREENTWIN = (sys.executable, "-m", "services.stack.cli")
+
+
 @pytest.mark.integration
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_greentwin_up_brings_the_stack_up_and_stops_cleanly() -> None:
-    exe = Path(sys.executable).parent / "greentwin"
     lines: list[str] = []
     twin_ok = False
     with subprocess.Popen(
-        [str(exe), "up", "--duration", "12", "--ready-timeout", "120"],
+        [*GREENTWIN, "up", "--duration", "12", "--ready-timeout", "120"],
         cwd=REPO_ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

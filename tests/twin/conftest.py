@@ -15,11 +15,11 @@ import pytest
 import uvicorn
 from fastapi import FastAPI
 
+from services.stack.broker import MosquittoBroker, free_port
 from services.twin_state.api import create_app
 from services.twin_state.server import listen_socket
 from services.twin_state.service import TwinService
 from services.twin_state.settings import Role, TwinSettings
-from shared.broker import MosquittoBroker, free_port
 from tests.conftest import bus_settings
 
 TOKENS: dict[str, Role] = {

@@ -7,7 +7,7 @@ from collections.abc import Mapping
 
 import pytest
 
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.mqtt import Bus
 from shared.schemas import (
     ArmReply,

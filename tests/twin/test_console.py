@@ -130,7 +130,7 @@ def test_cli_console_sends_one_line_and_prints_the_answer() -> None:
 
     from typer.testing import CliRunner
 
-    from shared.cli import app
+    from services.stack.cli import app
 
     master, slave = os.openpty()
     path = os.ttyname(slave)

@@ -16,7 +16,7 @@ import pytest
 import websockets
 import websockets.sync.client
 
-from shared.broker import MosquittoBroker, free_port
+from services.stack.broker import MosquittoBroker, free_port
 
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
@@ -124,7 +124,7 @@ def test_refused_broker_login_exits_2(
 def test_cli_token_command() -> None:
     from typer.testing import CliRunner
 
-    from shared.cli import app
+    from services.stack.cli import app
 
     result = CliRunner().invoke(app, ["twin", "token", "operator"])
     assert result.exit_code == 0

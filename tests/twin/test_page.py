@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
+from services.stack.broker import MosquittoBroker
+from services.stack.browser import HEADLESS_ARGS, chromium_binary
 from services.twin_state.api import WEB_DIR
-from services.twin_state.browser import HEADLESS_ARGS, chromium_binary
-from shared.broker import MosquittoBroker
 from shared.schemas import ArmCommand, Prediction, now_ns
 from shared.topics import ARM_COMMAND, GLOVE_PREDICTED, TWIN_ARM_TARGET
 from tests.conftest import BusFactory

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from shared import docgen
+from services.stack import docgen
 from shared.errors import TopicError
 from shared.topics import CATALOGUE, GLOVE_SAMPLE, STATUS, TWIN_MODE, spec_for
 

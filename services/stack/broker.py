@@ -17,7 +17,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+REPO_ROOT = Path(__file__).resolve().parents[2]
 MOSQUITTO_DIR = Path(os.environ.get("GREENTWIN_MOSQUITTO_DIR", REPO_ROOT / "mosquitto"))
 
 

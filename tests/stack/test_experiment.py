@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.broker import REPO_ROOT
+from services.stack.broker import REPO_ROOT
 
 pytestmark = pytest.mark.integration
 
@@ -51,7 +51,7 @@ def test_short_edge_run_writes_the_report(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "shared.cli",
+            "services.stack.cli",
             "experiment",
             "latency",
             "--scenario",
@@ -108,7 +108,7 @@ def test_short_edge_run_writes_the_report(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "shared.cli",
+            "services.stack.cli",
             "experiment",
             "combine",
             "--edge",

@@ -3,7 +3,7 @@
 A demo convenience, not a deployment: it speaks MQTT 3.1.1 only (so no message expiry:
 services run with `GREENTWIN_MQTT_PROTOCOL=3.1.1`), listens on 127.0.0.1 only, and has no
 users or ACLs. `greentwin up` uses it only when no Mosquitto binary is found.
-Run as `python -m shared.embedded_broker --port N`.
+Run as `python -m services.stack.embedded_broker --port N`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import subprocess
 import sys
 from typing import Any
 
-from shared.broker import BrokerError, end_process, free_port, wait_listening
+from services.stack.broker import BrokerError, end_process, free_port, wait_listening
 
 
 def amqtt_available() -> bool:
@@ -54,7 +54,7 @@ class EmbeddedBroker:
 
     def start(self, timeout: float = 15.0) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "shared.embedded_broker", "--port", str(self.port)],
+            [sys.executable, "-m", "services.stack.embedded_broker", "--port", str(self.port)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
         )

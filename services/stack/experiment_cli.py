@@ -47,13 +47,10 @@ def latency(
     """Run glove replay → emulated link → broker → predictor, twin, probe; write the report."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from services.latency_probe.experiment import (
-        ExperimentConfig,
-        default_recording,
-        run_experiment,
-    )
-    from services.latency_probe.report import build
-    from shared.broker import REPO_ROOT, BrokerError
+    from services.stack.broker import REPO_ROOT, BrokerError
+    from services.stack.experiment import ExperimentConfig, run_experiment
+    from services.stack.plan import default_recording
+    from services.stack.report import build
 
     folder = out or REPO_ROOT / "artifacts" / f"latency-{scenario}-{time.strftime('%Y%m%d-%H%M%S')}"
     cfg = ExperimentConfig(
@@ -106,7 +103,7 @@ def combine(
     ),
 ) -> None:
     """Table 1 with edge and cloud side by side, and Figure 9 with both."""
-    from services.latency_probe.report import combine as do_combine
+    from services.stack.report import combine as do_combine
 
     typer.echo(do_combine(edge, cloud, out))
     typer.echo(f"report: {out / 'table1.md'}")

@@ -13,7 +13,7 @@ from pydantic_settings import BaseSettings
 from shared.settings import BusSettings, ServiceSettings
 from shared.topics import CATALOGUE, ROOT
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+DOCS = Path(__file__).resolve().parents[2] / "docs"
 
 
 def schema_files() -> dict[str, str]:

@@ -316,7 +316,7 @@ def markdown(summary: dict[str, Any], figures: list[Path]) -> str:
 
 def build(out: Path, warmup_s: float = 3.0) -> dict[str, Any]:
     """Write the whole report folder; returns the summary."""
-    from services.latency_probe import figures
+    from services.stack import figures
 
     summary = summarize(out, warmup_s)
     paths = figures.write_all(out, summary)
@@ -339,7 +339,7 @@ def build(out: Path, warmup_s: float = 3.0) -> dict[str, Any]:
 
 def combine(edge_dir: Path, cloud_dir: Path, out: Path) -> str:
     """Table 1 in the paper's layout (edge and cloud side by side) and a joint Figure 9."""
-    from services.latency_probe import figures
+    from services.stack import figures
 
     edge = json.loads((edge_dir / "summary.json").read_text())
     cloud = json.loads((cloud_dir / "summary.json").read_text())

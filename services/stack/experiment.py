@@ -4,7 +4,9 @@ emulated, the probe recording everything, then the report.
 Layout: a private Mosquitto; the emulator in front of it for the *edge host* (glove_ingest and
 an edge probe instance that answers clock pings); the server side (predictor, twin_state and
 the recording probe) connects to the broker directly, as Node-RED and the broker share the
-server in the paper. Every service is a real `python -m services.<name>` subprocess.
+server in the paper. Every service is a real `python -m services.<name>` subprocess, planned
+by `services.stack.plan` (the same modules, users and env prefixes as `greentwin up`) and run
+by `services.stack.supervisor` (the one process manager).
 """
 
 from __future__ import annotations
@@ -14,10 +16,8 @@ import contextlib
 import dataclasses
 import importlib.util
 import json
-import os
 import re
 import secrets
-import signal
 import sys
 import time
 import urllib.request
@@ -27,14 +27,10 @@ from pathlib import Path
 
 from services.latency_probe.emulator import Relay
 from services.latency_probe.netmodel import Scenario, in_order_mean_ms, parse_model
-from services.twin_state.browser import HEADLESS_ARGS, chromium_binary
-from shared.broker import REPO_ROOT, MosquittoBroker, free_port
-
-
-def default_recording() -> Path:
-    """The full data set beside the checkout when present, else the test fixture's takes."""
-    full = REPO_ROOT.parent / "shared" / "data" / "asl_dataglove" / "001"
-    return full if full.is_dir() else REPO_ROOT / "tests" / "fixtures" / "asl_small" / "001"
+from services.stack.broker import REPO_ROOT, MosquittoBroker, free_port
+from services.stack.browser import HEADLESS_ARGS, chromium_binary
+from services.stack.plan import SERVICES, Proc, bus_env, command, default_recording, login_env
+from services.stack.supervisor import Child, Supervisor
 
 
 @dataclass
@@ -52,23 +48,14 @@ class ExperimentConfig:
     browser: bool = False  # open the twin's 3D page in headless chromium to measure render
 
 
-@dataclass
-class ServiceRun:
-    name: str
-    module: str
-    status: str = "not started"
-    rc: int | None = None
-    log: Path | None = None
-    proc: asyncio.subprocess.Process | None = None
-
-
-# name → (module, MQTT user, env prefix, through the emulated link?)
-PIPELINE: dict[str, tuple[str, str, str, bool]] = {
-    "latency_probe": ("services.latency_probe", "latency_probe", "GREENTWIN_PROBE_", False),
-    "latency_probe_edge": ("services.latency_probe", "latency_probe", "GREENTWIN_PROBE_", True),
-    "predictor": ("services.predictor", "predictor", "GREENTWIN_PREDICTOR_", False),
-    "twin_state": ("services.twin_state", "twin_state", "GREENTWIN_TWIN_", False),
-    "glove_ingest": ("services.glove_ingest", "glove_ingest", "GREENTWIN_GLOVE_", True),
+# process → (service in the stack's plan, through the emulated link?), in start order: the
+# server side first, so the first samples find their subscribers; stopped in reverse.
+PIPELINE: dict[str, tuple[str, bool]] = {
+    "latency_probe": ("latency_probe", False),
+    "latency_probe_edge": ("latency_probe", True),
+    "predictor": ("predictor", False),
+    "twin_state": ("twin_state", False),
+    "glove_ingest": ("glove_ingest", True),
 }
 
 
@@ -90,14 +77,11 @@ class Ports:
 def service_env(
     cfg: ExperimentConfig, name: str, broker: MosquittoBroker, ports: Ports
 ) -> dict[str, str]:
-    _module, user, prefix, remote = PIPELINE[name]
+    service, remote = PIPELINE[name]
+    _module, user, prefix = SERVICES[service]
     env = {
-        "GREENTWIN_MQTT_HOST": broker.host,
-        "GREENTWIN_MQTT_PORT": str(ports.relay if remote else broker.port),
-        "GREENTWIN_MQTT_SITE": "exp",
-        f"{prefix}MQTT_USERNAME": user,
-        f"{prefix}MQTT_PASSWORD": broker.passwords[user],
-        f"{prefix}LOG_FORMAT": "json",
+        **bus_env(broker.host, ports.relay if remote else broker.port, "exp"),
+        **login_env(service, broker.passwords[user], log_format="json"),
         f"{prefix}METRICS_PORT": "0",
         # Samples older than this are never acted on; the cloud preset's link alone is
         # longer than the edge's 100 ms (docs/decisions.md, "age limit").
@@ -207,51 +191,20 @@ def _last_line(log: Path | None) -> str:
     return last[:200]
 
 
-async def _start(
-    cfg: ExperimentConfig, name: str, env: dict[str, str], runs: dict[str, ServiceRun]
-) -> None:
-    module = PIPELINE[name][0]
-    run = runs[name] = ServiceRun(name, module)
-    if not available(module):
-        run.status = f"missing: {module} has no __main__ in this checkout (not built yet)"
-        return
-    run.log = cfg.out / "run" / f"{name}.log"
-    with run.log.open("wb") as log:
-        run.proc = await asyncio.create_subprocess_exec(
-            cfg.python,
-            "-m",
-            module,
-            cwd=str(REPO_ROOT),
-            env={**os.environ, **env},
-            stdout=log,
-            stderr=asyncio.subprocess.STDOUT,
-        )
-    run.status = "running"
-
-
-async def _stop(run: ServiceRun) -> None:
-    proc = run.proc
-    if proc is None:
-        return
-    if proc.returncode is None:
-        with contextlib.suppress(ProcessLookupError):
-            proc.send_signal(signal.SIGTERM)
-        try:
-            await asyncio.wait_for(proc.wait(), 10)
-        except TimeoutError:
-            proc.kill()
-            await proc.wait()
-        if run.status == "running":
-            run.status = "ran"
-    run.rc = proc.returncode
+def _status(child: Child) -> str:
+    """What became of one process: ran to the end, or exited early and why."""
+    if child.proc is None:
+        return "not started"
+    if child.exits:
+        return f"exited early (rc={child.exits[0]}): {_last_line(child.log)}; see {child.log}"
+    return "ran" if child.proc.returncode is not None else "running"
 
 
 async def _open_page(
-    cfg: ExperimentConfig, ports: Ports, runs: dict[str, ServiceRun]
+    cfg: ExperimentConfig, ports: Ports, sup: Supervisor
 ) -> tuple[asyncio.subprocess.Process | None, str]:
     """Headless chromium on the twin's page (software WebGL), reporting its render times."""
-    twin = runs.get("twin_state")
-    if twin is None or twin.status != "running":
+    if "twin_state" not in sup.running():
         return None, "not opened: twin_state is not running"
     binary = chromium_binary()
     if binary is None:
@@ -290,45 +243,45 @@ async def run_experiment(
     up = parse_model(model_spec, cfg.seed)
     down = parse_model(model_spec, cfg.seed + 100)
     relay = Relay(broker.host, broker.port, up=up, down=down)
-    runs: dict[str, ServiceRun] = {}
     started = time.time_ns()
     browser: asyncio.subprocess.Process | None = None
     render: dict[str, float] | None = None
     browser_status = "off (--no-browser)"
     ports = Ports(0, free_port(), free_port(), secrets.token_urlsafe(24))
+    missing = {n: PIPELINE[n][0] for n in PIPELINE if not available(SERVICES[PIPELINE[n][0]][0])}
+    said: list[str] = []
+    sup: Supervisor | None = None
     try:
         ports = dataclasses.replace(ports, relay=await relay.start())
-        # server side first, so the first samples find their subscribers
-        for name in ("latency_probe", "latency_probe_edge", "predictor", "twin_state"):
-            await _start(cfg, name, service_env(cfg, name, broker, ports), runs)
+        procs = [
+            Proc(
+                name,
+                command(SERVICES[service][0], cfg.python),
+                service_env(cfg, name, broker, ports),
+            )
+            for name, (service, _remote) in PIPELINE.items()
+            if name not in missing
+        ]
+        # one try each: a service that exits early is reported, not restarted
+        sup = Supervisor(procs, cfg.out / "run", said.append, max_restarts=0, cwd=REPO_ROOT)
+        await sup.start([n for n in PIPELINE if n != "glove_ingest"])
         await asyncio.sleep(2.0)
-        await _start(cfg, "glove_ingest", service_env(cfg, "glove_ingest", broker, ports), runs)
+        await sup.start()
         if cfg.browser:
-            browser, browser_status = await _open_page(cfg, ports, runs)
+            browser, browser_status = await _open_page(cfg, ports, sup)
         # the run's clock starts with the first measured sample (starting a service takes
         # seconds on a loaded machine), or after a minute without one
         waited = time.monotonic()
         while time.monotonic() - waited < 60.0:
             if await asyncio.to_thread(_scrape_count, ports.probe_metrics) > 0:
                 break
-            ingest = runs.get("glove_ingest")
-            if ingest is None or ingest.proc is None or ingest.proc.returncode is not None:
+            if "glove_ingest" not in sup.running():
                 break
             if progress is not None:
                 progress(0.0, "waiting for the first samples")
             await asyncio.sleep(0.25)
         t0 = time.monotonic()
         while (elapsed := time.monotonic() - t0) < cfg.duration_s:
-            for run in runs.values():
-                if (
-                    run.proc is not None
-                    and run.proc.returncode is not None
-                    and run.status == "running"
-                ):
-                    run.status = (
-                        f"exited early (rc={run.proc.returncode}): {_last_line(run.log)}; "
-                        f"see {run.log}"
-                    )
             if progress is not None:
                 n = await asyncio.to_thread(_scrape_count, ports.probe_metrics)
                 progress(elapsed, f"{n} samples measured" if n >= 0 else "probe not answering")
@@ -348,17 +301,21 @@ async def run_experiment(
                 browser.kill()
                 await browser.wait()
         # the glove first, the recording probe last, so nothing is cut off mid-flight
-        for name in (
-            "glove_ingest",
-            "twin_state",
-            "predictor",
-            "latency_probe_edge",
-            "latency_probe",
-        ):
-            if name in runs:
-                await _stop(runs[name])
+        if sup is not None:
+            await sup.stop(one_by_one=True)
         await relay.stop()
         broker.stop()
+    services: dict[str, dict[str, object]] = {
+        n: {
+            "status": f"missing: {SERVICES[s][0]} has no __main__ in this checkout",
+            "rc": None,
+            "log": None,
+        }
+        for n, s in missing.items()
+    }
+    for child in sup.children if sup is not None else []:
+        rc = child.proc.returncode if child.proc is not None else None
+        services[child.spec.name] = {"status": _status(child), "rc": rc, "log": str(child.log)}
     info: dict[str, object] = {
         "scenario": cfg.scenario,
         "duration_s": cfg.duration_s,
@@ -373,9 +330,7 @@ async def run_experiment(
         ),
         "started_ns": started,
         "relay": {d: {"chunks": s.chunks, "bytes": s.bytes} for d, s in relay.stats.items()},
-        "services": {
-            n: {"status": r.status, "rc": r.rc, "log": str(r.log)} for n, r in runs.items()
-        },
+        "services": services,
         "browser": browser_status,
         "render": render,
     }
