@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
 import sys
 import tempfile
@@ -77,7 +78,10 @@ async def run_mode(mode: str, n: int, broker: MosquittoBroker, tmp: Path) -> dic
     watch = bus("watch", "greentwin_admin")
     watch.subscribe(ARM_COMMAND, on_cmd, observe=True)
     twin, glove = bus("twin_state", "twin_state"), bus("glove_ingest", "glove_ingest")
-    tasks = [asyncio.create_task(b.run()) for b in (arm_bus, watch, twin, glove)]
+    stack = contextlib.AsyncExitStack()  # each bus runs as `async with bus`
+    for b in (arm_bus, watch, twin, glove):
+        await stack.enter_async_context(b)
+    tasks: list[asyncio.Task[None]] = []
     for b in (arm_bus, watch, twin, glove):
         await b.wait_connected(10)
     tasks.append(asyncio.create_task(svc.run()))
@@ -105,6 +109,7 @@ async def run_mode(mode: str, n: int, broker: MosquittoBroker, tmp: Path) -> dic
     for t in tasks:
         t.cancel()
     await asyncio.gather(*tasks, return_exceptions=True)
+    await stack.aclose()
     os.close(slave)
     reader.terminate()
     await reader.wait()

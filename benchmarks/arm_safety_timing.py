@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import logging
 import tempfile
 from collections.abc import Mapping
@@ -66,7 +67,10 @@ async def run(broker: MosquittoBroker, trials: int) -> None:
         bus("op", "operator"),
     )
     buses = (arm_bus, watch, twin, glove, op)
-    tasks = [asyncio.create_task(b.run()) for b in buses]
+    stack = contextlib.AsyncExitStack()  # each bus runs as `async with bus`
+    for b in buses:
+        await stack.enter_async_context(b)
+    tasks: list[asyncio.Task[None]] = []
     for b in buses:
         await b.wait_connected(10)
     tasks.append(asyncio.create_task(svc.run()))
@@ -111,6 +115,7 @@ async def run(broker: MosquittoBroker, trials: int) -> None:
     for t in tasks:
         t.cancel()
     await asyncio.gather(*tasks, return_exceptions=True)
+    await stack.aclose()
     print(
         f"{trials} trials, 50 Hz glove, halt_after_s = {svc.config.halt_after_s}, "
         f"period {svc.config.period_s}"

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
 import sys
 import tempfile
@@ -59,19 +60,16 @@ async def bus_for(broker: MosquittoBroker, site: str, user: str, setup: object =
     )
     if setup is not None:
         setup(bus)  # type: ignore[operator]
-    TASKS.append(asyncio.get_running_loop().create_task(bus.run()))
+    await BUSES.enter_async_context(bus)
     await bus.wait_connected(10)
     return bus
 
 
-TASKS: list[asyncio.Task[None]] = []
+BUSES = contextlib.AsyncExitStack()  # every bench bus, each run as `async with bus`
 
 
 async def stop_buses() -> None:
-    for t in TASKS:
-        t.cancel()
-    await asyncio.gather(*TASKS, return_exceptions=True)
-    TASKS.clear()
+    await BUSES.aclose()
 
 
 def scrape_published(port: int) -> float:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import os
 import signal
 import subprocess
@@ -69,7 +70,8 @@ async def publish_loop(host: str, port: int, password: str, gloves: int, seconds
     subscriber that measures."""
     settings = BusSettings(host=host, port=port, site="bench")
     pub = Bus("bench-pub", settings, username="glove_ingest", password=password)
-    task = asyncio.create_task(pub.run())
+    buses = contextlib.AsyncExitStack()  # the bus runs as `async with bus`
+    await buses.enter_async_context(pub)
     await pub.wait_connected()
     t0 = time.monotonic()
     tick = 0
@@ -87,8 +89,7 @@ async def publish_loop(host: str, port: int, password: str, gloves: int, seconds
         tick += 1
         await asyncio.sleep(max(0.0, t0 + tick * 0.02 - time.monotonic()))
     print(f"{tick * gloves} {time.monotonic() - t0}", flush=True)
-    task.cancel()
-    await asyncio.gather(task, return_exceptions=True)
+    await buses.aclose()
 
 
 async def drive(
@@ -124,7 +125,8 @@ async def drive(
     sub = Bus("bench-sub", settings, username="greentwin_admin", password=pw["greentwin_admin"])
     sub.subscribe(GLOVE_PREDICTED, on_pred, observe=True)
     sub.subscribe(STATUS, on_status)
-    task = asyncio.create_task(sub.run())
+    buses = contextlib.AsyncExitStack()  # the bus runs as `async with bus`
+    await buses.enter_async_context(sub)
     await sub.wait_connected()
     await asyncio.wait_for(all_online.wait(), 60)
     await asyncio.sleep(0.5)
@@ -138,8 +140,7 @@ async def drive(
     sent, elapsed = int(sent_s), float(elapsed_s)
     await asyncio.sleep(1.0)
     cpu = sum(cpu_s(p.pid) for p in procs) - cpu0
-    task.cancel()
-    await asyncio.gather(task, return_exceptions=True)
+    await buses.aclose()
     ms = np.array([x[1] for x in lat]) if lat else np.array([np.nan])
     half = np.array([x[1] for x in lat if x[0] > t0 + elapsed / 2]) if lat else ms
     st = np.median(np.array(stages), axis=0) if stages else np.full(3, np.nan)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import sys
 from pathlib import Path
 
@@ -21,6 +22,8 @@ from playwright.async_api import async_playwright
 from twin_harness import VIEWER, pct, publish_samples, stack
 
 from services.stack.browser import HEADLESS_ARGS, chromium_binary
+
+READY = "Boolean(window.greentwin && window.greentwin.applied)"
 
 CHROMIUM = chromium_binary() or "/usr/bin/chromium"
 ARGS = list(HEADLESS_ARGS)
@@ -43,14 +46,17 @@ async def main() -> None:
     args = ap.parse_args()
     with stack() as st:
         pub = st.bus("bench-glove", "glove_ingest")
-        pub_task = asyncio.create_task(pub.run())
+        buses = contextlib.AsyncExitStack()  # the bus runs as `async with bus`
+        await buses.enter_async_context(pub)
         await pub.wait_connected()
         async with async_playwright() as p:
             browser = await p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
             page = await browser.new_page(viewport={"width": 1200, "height": 700})
             query = "?sync=1" if args.sync else ""
             await page.goto(f"{st.url}/{query}#token={VIEWER}")
-            await page.wait_for_function("window.greentwin && window.greentwin.applied > 0")
+            # polled from here: the page's CSP forbids wait_for_function's eval
+            while not await page.evaluate(READY):  # noqa: ASYNC110 (a page, not an Event)
+                await asyncio.sleep(0.05)
             webgl = await page.evaluate("window.greentwin.webgl")
             renderer = await page.evaluate(
                 "(() => { const g = document.createElement('canvas').getContext('webgl2');"
@@ -71,8 +77,7 @@ async def main() -> None:
                 " apply: g.applyMs, render: g.renderMs, lag: g.lagMs, applied: g.applied}; })()"
             )
             await browser.close()
-        pub_task.cancel()
-        await asyncio.gather(pub_task, return_exceptions=True)
+        await buses.aclose()
     print(
         f"Chromium headless, WebGL={webgl} ({renderer}); {n} samples at 50 Hz, "
         f"{args.gloves} glove(s); sync={args.sync}; states applied: {len(data['scene'])}"

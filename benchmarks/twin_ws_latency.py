@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import re
 import sys
 from collections.abc import Mapping
@@ -70,15 +71,17 @@ async def run_ws(st: Stack, clients: int, seconds: float) -> tuple[list[Latencie
     ]
     await asyncio.wait_for(asyncio.gather(*(r.wait() for r in readies)), 30)
     pub = st.bus("bench-glove", "glove_ingest")
-    pub_task = asyncio.create_task(pub.run())
+    buses = contextlib.AsyncExitStack()  # the bus runs as `async with bus`
+    await buses.enter_async_context(pub)
     await pub.wait_connected()
     await asyncio.sleep(0.5)
     n = int(seconds * 50)
     await publish_samples(pub, n)
     await asyncio.sleep(1.0)
-    for t in [*tasks, pub_task]:
+    for t in tasks:
         t.cancel()
-    await asyncio.gather(*tasks, pub_task, return_exceptions=True)
+    await asyncio.gather(*tasks, return_exceptions=True)
+    await buses.aclose()
     return lats, n
 
 
@@ -100,16 +103,16 @@ async def run_mqtt(st: Stack, seconds: float, which: str) -> tuple[Latencies, in
     else:
         sub.subscribe(TWIN_STATE, on_state, observe=True)
     pub = st.bus("bench-glove", "glove_ingest")
-    tasks = [asyncio.create_task(sub.run()), asyncio.create_task(pub.run())]
+    buses = contextlib.AsyncExitStack()  # each bus runs as `async with bus`
+    for b in (sub, pub):
+        await buses.enter_async_context(b)
     await sub.wait_connected()
     await pub.wait_connected()
     await asyncio.sleep(0.5)
     n = int(seconds * 50)
     await publish_samples(pub, n)
     await asyncio.sleep(1.0)
-    for t in tasks:
-        t.cancel()
-    await asyncio.gather(*tasks, return_exceptions=True)
+    await buses.aclose()
     return lat, n
 
 

@@ -1,20 +1,29 @@
-"""The one way a service process starts: logging, the bus, its loops in one TaskGroup.
+"""The one way a service process starts: its flags, logging, the bus, its loops.
 
-`python -m services.<name>` builds its settings and calls `run_service`, which owns the
-broker connection (`async with`-style, for the whole process) and hands it to the service's
-body. A refused login exits with status 2 and a clear message instead of retrying.
+`python -m services.<name>` is a `service_app(...)`: a typer command whose flags are the
+service's settings (`--replay_path` or `--replay-path` for `GREENTWIN_GLOVE_REPLAY_PATH`; a
+flag wins over the environment; secrets are environment only). An invalid setting exits with
+status 2, naming the variable. The service's start function then calls `run_service`, which
+owns the broker connection (`async with bus`, for the whole process) and hands it to the
+service's body. A refused login exits with status 2 and a clear message instead of retrying.
 """
 
 from __future__ import annotations
 
 import asyncio
+import inspect
 import logging
 import signal
 import sys
-from collections.abc import Callable, Coroutine
-from typing import Any
+import types
+import typing
+from collections.abc import Callable, Coroutine, Mapping
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
 
+import typer
 from prometheus_client import start_http_server
+from pydantic import SecretStr, ValidationError
 
 from shared.errors import AuthRefused
 from shared.logs import event, setup_logging
@@ -23,6 +32,8 @@ from shared.settings import BusSettings, ServiceSettings
 
 log = logging.getLogger("greentwin.runner")
 Body = Callable[[Bus], Coroutine[Any, Any, None]]
+S = TypeVar("S", bound=ServiceSettings)
+_SCALARS = (str, int, float, bool, Path)
 
 
 def make_bus(service: str, bus: BusSettings, settings: ServiceSettings, version: str = "") -> Bus:
@@ -70,8 +81,88 @@ def run_service(
     except* AuthRefused as group:
         refused.extend(group.exceptions)
     if refused:
-        print(
-            f"{service}: {refused[0]} (check GREENTWIN_*_MQTT_USERNAME/PASSWORD)", file=sys.stderr
-        )
+        prefix = str(settings.model_config.get("env_prefix", "GREENTWIN_*_"))
+        print(f"{service}: {refused[0]} (check {prefix}MQTT_USERNAME/PASSWORD)", file=sys.stderr)
         return 2
     return 0
+
+
+def invalid_settings(service: str, prefix: str, exc: ValidationError) -> str:
+    """One line per invalid setting, each naming its environment variable."""
+    lines = []
+    for err in exc.errors():
+        field = ".".join(str(p) for p in err.get("loc", ()))
+        where = f"{prefix}{field.upper()} (--{field}): " if field else ""
+        lines.append(f"{service}: invalid configuration: {where}{err.get('msg', '')}")
+    return "\n".join(lines)
+
+
+def load_settings(service: str, cls: type[S], **overrides: Any) -> S:
+    """The service's settings from the environment and `overrides`; exit 2 if invalid."""
+    try:
+        return cls(**overrides)
+    except ValidationError as exc:
+        prefix = str(cls.model_config.get("env_prefix", ""))
+        print(invalid_settings(service, prefix, exc), file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _flag_type(annotation: Any) -> type | None:
+    """The scalar a field's flag takes, or None when it is set by environment only (secrets,
+    JSON lists and objects)."""
+    args = [a for a in typing.get_args(annotation) if a is not type(None)]
+    origin = typing.get_origin(annotation)
+    if origin is Annotated:
+        return _flag_type(args[0])
+    if origin in (typing.Union, types.UnionType):
+        return _flag_type(args[0]) if len(args) == 1 else None
+    if origin is typing.Literal:
+        return str
+    if annotation is SecretStr:
+        return None
+    return annotation if annotation in _SCALARS else None
+
+
+def service_app(
+    service: str,
+    cls: type[S],
+    start: Callable[[S], int],
+    *,
+    aliases: Mapping[str, str] | None = None,
+) -> typer.Typer:
+    """`python -m services.<name>`: one flag per scalar setting (`aliases` adds short names,
+    e.g. `--port` for `http_port`), then `start(settings)`, whose result is the exit status."""
+    prefix = str(cls.model_config.get("env_prefix", ""))
+    extra: dict[str, list[str]] = {}
+    for flag, field in (aliases or {}).items():
+        extra.setdefault(field, []).append(flag)
+    params = []
+    for name, info in cls.model_fields.items():
+        kind = _flag_type(info.annotation)
+        if kind is None:
+            continue
+        names = [f"--{name}", *([f"--{name.replace('_', '-')}"] if "_" in name else [])]
+        names += extra.get(name, [])
+        help_ = f"{info.description or ''} (env {prefix}{name.upper()})".strip()
+        if kind is bool:
+            names = [f"{n}/--no-{n[2:]}" for n in names]
+        option = typer.Option(*names, help=help_, show_default=False)
+        params.append(
+            inspect.Parameter(
+                name,
+                inspect.Parameter.KEYWORD_ONLY,
+                default=None,
+                annotation=Annotated[kind | None, option],
+            )
+        )
+
+    def main(**flags: Any) -> None:
+        settings = load_settings(service, cls, **{k: v for k, v in flags.items() if v is not None})
+        raise SystemExit(start(settings))
+
+    main.__signature__ = inspect.Signature(params)  # type: ignore[attr-defined]
+    main.__annotations__ = {p.name: p.annotation for p in params}
+    main.__doc__ = f"The {service} service (settings: {prefix}*, flags override them)."
+    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
+    app.command(name=service)(main)
+    return app

@@ -9,12 +9,11 @@ from pydantic import ValidationError
 from services.arm_commander.config import ArmConfig
 from services.arm_commander.service import body_for
 from services.arm_commander.settings import ArmSettings
-from shared.runner import run_service
+from shared.runner import run_service, service_app
 
 
-def main() -> int:
+def start(settings: ArmSettings) -> int:
     try:
-        settings = ArmSettings()
         ArmConfig.load(settings.config_file)  # a bad per-arm file stops here, not mid-run
     except (ValidationError, OSError) as exc:
         print(f"arm_commander: invalid configuration: {exc}", file=sys.stderr)
@@ -22,5 +21,7 @@ def main() -> int:
     return run_service("arm_commander", settings, body_for(settings))
 
 
+app = service_app("arm_commander", ArmSettings, start)
+
 if __name__ == "__main__":
-    sys.exit(main())
+    app()

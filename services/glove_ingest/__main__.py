@@ -8,19 +8,16 @@ from __future__ import annotations
 
 import sys
 
-from pydantic import ValidationError
-
 from services.glove_ingest.service import ConfigError, check
 from services.glove_ingest.settings import GloveSettings
 from shared.mqtt import Bus
-from shared.runner import run_service
+from shared.runner import run_service, service_app
 
 
-def main(argv: list[str] | None = None) -> int:
+def start(settings: GloveSettings) -> int:
     try:
-        settings = GloveSettings(_cli_parse_args=sys.argv[1:] if argv is None else argv)
         check(settings)
-    except (ValidationError, ConfigError) as exc:
+    except ConfigError as exc:
         print(f"glove_ingest: {exc}", file=sys.stderr)
         return 2
 
@@ -32,5 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     return run_service("glove_ingest", settings, body)
 
 
+app = service_app("glove_ingest", GloveSettings, start)
+
 if __name__ == "__main__":
-    sys.exit(main())
+    app()

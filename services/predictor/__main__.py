@@ -6,36 +6,14 @@ n > 1 shards the MQTT client id (and status topic) defaults to `predictor-<i>of<
 
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 
-from services.predictor.settings import PredictorSettings, parse_shard
+from services.predictor.settings import PredictorSettings
 from shared.mqtt import Bus
-from shared.runner import run_service
+from shared.runner import run_service, service_app
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m services.predictor")
-    ap.add_argument("--shard", help="i/n: serve the gloves whose hash % n == i")
-    ap.add_argument("--model", type=Path, help="default model file")
-    ap.add_argument("--models-dir", type=Path, help="folder of per-user models <user>.pt")
-    ap.add_argument("--horizon-ms", type=float, help="fixed horizon (default: from the probe)")
-    ap.add_argument("--online", action="store_true", help="adapt the model online")
-    args = ap.parse_args(argv)
-    overrides: dict[str, object] = {}
-    if args.shard:
-        try:
-            parse_shard(args.shard)
-        except ValueError as exc:
-            ap.error(str(exc))
-        overrides["shard"] = args.shard
-    for key in ("model", "models_dir", "horizon_ms"):
-        if getattr(args, key) is not None:
-            overrides[key] = getattr(args, key)
-    if args.online:
-        overrides["online"] = True
-    settings = PredictorSettings(**overrides)  # type: ignore[arg-type]
+def start(settings: PredictorSettings) -> int:
     i, n = settings.shard_pair()
     if n > 1 and settings.instance == "main":
         settings = settings.model_copy(update={"instance": f"{i}of{n}"})
@@ -54,5 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     return run_service("predictor", settings, body)
 
 
+app = service_app("predictor", PredictorSettings, start)
+
 if __name__ == "__main__":
-    sys.exit(main())
+    app()

@@ -8,12 +8,13 @@ Run as `python -m services.stack.embedded_broker --port N`.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import signal
 import subprocess
 import sys
-from typing import Any
+from typing import Annotated, Any
+
+import typer
 
 from services.stack.broker import BrokerError, end_process, free_port, wait_listening
 
@@ -69,12 +70,14 @@ class EmbeddedBroker:
         end_process(proc, signal.SIGTERM)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--port", type=int, default=1883)
-    args = parser.parse_args()
-    asyncio.run(serve(args.port))
+app = typer.Typer(add_completion=False)
+
+
+@app.command()
+def main(port: Annotated[int, typer.Option(help="TCP port on 127.0.0.1")] = 1883) -> None:
+    """An MQTT 3.1.1 broker on loopback, without users or ACLs (demos only)."""
+    asyncio.run(serve(port))
 
 
 if __name__ == "__main__":
-    main()
+    app()

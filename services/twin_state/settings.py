@@ -25,6 +25,12 @@ class TwinSettings(ServiceSettings):
     http_sndbuf: Annotated[int, Field(ge=0, le=16 * 2**20)] = Field(
         65536, description="send buffer per HTTP/WebSocket connection, bytes (0 = kernel's)"
     )
+    http_max_body: Annotated[int, Field(ge=1024, le=16 * 2**20)] = Field(
+        16384, description="largest request body, bytes (a longer one is answered 413)"
+    )
+    dev: bool = Field(
+        False, description="with no tokens configured, make one per role and print them"
+    )
     tokens: SecretStr | None = Field(
         None,
         description='JSON object token → role, e.g. {"<token>": "admin"} (tokens ≥ 16 chars)',

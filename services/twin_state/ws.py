@@ -129,6 +129,10 @@ async def _arm_target(svc: TwinService, who: Principal, msg: WsArmTarget) -> dic
     }
 
 
+class BinaryFrame(Exception):
+    """The client sent a binary frame: the protocol is JSON text (closed with 1003)."""
+
+
 async def serve_ws(websocket: WebSocket, book: TokenBook, token: str | None) -> None:
     who = book.lookup(token)
     if who is None:
@@ -151,7 +155,12 @@ async def serve_ws(websocket: WebSocket, book: TokenBook, token: str | None) -> 
 
     async def receive() -> None:
         while True:
-            text = await websocket.receive_text()
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                raise WebSocketDisconnect(message.get("code", 1000))
+            text = message.get("text")
+            if text is None:
+                raise BinaryFrame
             kind, mid = _peek(text)
             try:
                 if kind == "render":
@@ -192,6 +201,12 @@ async def serve_ws(websocket: WebSocket, book: TokenBook, token: str | None) -> 
         reason = "slow"
         with contextlib.suppress(Exception):
             await asyncio.wait_for(websocket.close(code=1013, reason="too slow"), 1.0)
+    except* BinaryFrame:
+        reason = "binary"
+        metrics.WS_BAD_MESSAGES.inc()
+        event(log, logging.WARNING, "ws_binary_frame", client=client.cid)
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(websocket.close(code=1003, reason="text frames only"), 1.0)
     except* (WebSocketDisconnect, RuntimeError, OSError):
         reason = "disconnected"
     finally:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from collections.abc import Iterator, Mapping
 
 import pytest
@@ -38,13 +39,13 @@ async def test_typed_round_trip_retained_and_bad_input(embedded: EmbeddedBroker,
     sub = Bus("sub", settings, client_id=f"sub-{site}")
     sub.subscribe(GLOVE_SAMPLE, inbox, observe=True)
     sub.subscribe(TWIN_MODE, inbox)
-    tasks = [asyncio.create_task(pub.run())]
-    try:
+    async with contextlib.AsyncExitStack() as stack:
+        await stack.enter_async_context(pub)
         await pub.wait_connected()
         assert pub.socket_nodelay()
         mode = TwinMode(mode="Digital2Digital", version=3, t_ns=now_ns(), by="test")
         await pub.publish(TWIN_MODE, mode)  # retained: a later subscriber still gets it
-        tasks.append(asyncio.create_task(sub.run()))
+        await stack.enter_async_context(sub)
         await sub.wait_connected()
         hand = HandAngles(thumb=1, index=2, middle=3, ring=4, little=5, palm_x=0, palm_y=0)
         for seq in range(3):
@@ -61,7 +62,3 @@ async def test_typed_round_trip_retained_and_bad_input(embedded: EmbeddedBroker,
                 await asyncio.sleep(0.02)
         assert got[0] == mode
         assert [m.seq for m in got[1:] if isinstance(m, GloveSample)] == [0, 1, 2]
-    finally:
-        for t in tasks:
-            t.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)

@@ -12,14 +12,14 @@ from typing import Any
 
 import httpx
 import pytest
-import uvicorn
 from fastapi import FastAPI
 
 from services.stack.broker import MosquittoBroker, free_port
-from services.twin_state.api import create_app
+from services.twin_state.process import TwinProcess
 from services.twin_state.server import listen_socket
 from services.twin_state.service import TwinService
 from services.twin_state.settings import Role, TwinSettings
+from shared.runner import make_bus
 from tests.conftest import bus_settings
 
 TOKENS: dict[str, Role] = {
@@ -38,7 +38,7 @@ def auth(token: str) -> dict[str, str]:
 class Twin:
     url: str
     app: FastAPI
-    server: uvicorn.Server
+    process: TwinProcess
     settings: TwinSettings
 
     @property
@@ -64,7 +64,7 @@ async def start_twin(
     mosquitto: MosquittoBroker, site: str, tmp_path: Path
 ) -> AsyncIterator[TwinFactory]:
     """`await start_twin(state_rate_hz=50, ...)`: a running twin with a few settings changed."""
-    running: list[tuple[uvicorn.Server, asyncio.Task[None]]] = []
+    running: list[tuple[TwinProcess, asyncio.Task[None]]] = []
     sockets: list[socket.socket] = []
 
     async def factory(broker: MosquittoBroker | None = None, **overrides: Any) -> Twin:
@@ -80,24 +80,27 @@ async def start_twin(
         }
         values.update(overrides)
         settings = TwinSettings(**values)
-        app = create_app(settings, bus_settings(b, site), tokens=TOKENS)
         sock = listen_socket("127.0.0.1", settings.http_port, settings.http_sndbuf)
-        config = uvicorn.Config(app, log_config=None, lifespan="on")
-        server = uvicorn.Server(config)
-        server.install_signal_handlers = lambda: None  # type: ignore[method-assign]
-        task = asyncio.create_task(server.serve(sockets=[sock]), name="uvicorn")
+        process = TwinProcess(settings, TOKENS, sock)
+
+        async def run() -> None:
+            # as the runner does: the body inside the bus session
+            async with make_bus("twin_state", bus_settings(b, site), settings) as bus:
+                await process(bus)
+
+        task = asyncio.create_task(run(), name="twin")
         sockets.append(sock)
-        running.append((server, task))
+        running.append((process, task))
         async with asyncio.timeout(10):
-            while not server.started:
-                await asyncio.sleep(0.02)
-            twin = Twin(f"http://127.0.0.1:{settings.http_port}", app, server, settings)
+            await process.started.wait()
+            assert process.app is not None
+            twin = Twin(f"http://127.0.0.1:{settings.http_port}", process.app, process, settings)
             await twin.svc.ready.wait()
         return twin
 
     yield factory
-    for server, _ in running:
-        server.should_exit = True
+    for process, _ in running:
+        process.stop()
     for _, task in running:
         with contextlib.suppress(asyncio.CancelledError):
             try:

@@ -131,3 +131,31 @@ def test_cli_token_command() -> None:
     line = result.output.strip()
     assert re.fullmatch(r'"[A-Za-z0-9_-]{32}": "operator"', line), line
     assert CliRunner().invoke(app, ["twin", "token", "root"]).exit_code != 0
+
+
+def test_metrics_port_and_host_serve_prometheus(
+    mosquitto: MosquittoBroker, site: str, tmp_path: Path
+) -> None:
+    http, metrics = free_port(), free_port()
+    e = env(
+        mosquitto,
+        site,
+        tmp_path,
+        GREENTWIN_TWIN_HTTP_PORT=str(http),
+        GREENTWIN_TWIN_METRICS_PORT=str(metrics),
+        GREENTWIN_TWIN_METRICS_HOST="127.0.0.1",
+    )
+    proc = start(["--dev"], e)
+    try:
+        deadline = time.monotonic() + 30
+        text = ""
+        while time.monotonic() < deadline and "greentwin_" not in text:
+            try:
+                text = httpx.get(f"http://127.0.0.1:{metrics}/metrics", timeout=1).text
+            except httpx.HTTPError:
+                time.sleep(0.2)
+        assert "greentwin_twin_http_refused" in text or "greentwin_" in text, text[:500]
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err[-2000:]

@@ -10,6 +10,7 @@ import shutil
 import sys
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -37,8 +38,12 @@ if not (WEB_DIR / "node_modules" / "three" / "build" / "three.module.js").exists
     )
 
 
-async def wait_js(page: object, expr: str, timeout: float = 15.0) -> None:
-    await page.wait_for_function(expr, timeout=timeout * 1000)  # type: ignore[attr-defined]
+async def wait_js(page: Any, expr: str, timeout: float = 15.0) -> None:
+    """Until `expr` is true on the page. Polled from here: the page's CSP forbids the eval
+    that Playwright's own wait_for_function needs."""
+    async with asyncio.timeout(timeout):
+        while not await page.evaluate(f"Boolean({expr})"):
+            await asyncio.sleep(0.05)
 
 
 @pytest.mark.slow
