@@ -35,6 +35,11 @@ class BrokerError(RuntimeError):
 
 
 def mosquitto_binary() -> str | None:
+    """The Mosquitto to run: `GREENTWIN_MOSQUITTO_BINARY` when set (None if it is not an
+    executable file), else the one on PATH or in sbin."""
+    chosen = os.environ.get("GREENTWIN_MOSQUITTO_BINARY")
+    if chosen:
+        return chosen if os.access(chosen, os.X_OK) and Path(chosen).is_file() else None
     return shutil.which("mosquitto") or next(
         (p for p in ("/usr/sbin/mosquitto", "/usr/local/sbin/mosquitto") if Path(p).exists()), None
     )

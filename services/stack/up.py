@@ -86,9 +86,17 @@ async def up(
     run_dir.mkdir(parents=True)
     broker: MosquittoBroker | EmbeddedBroker
     protocol: Literal["5", "3.1.1"]
-    use_mosquitto = broker_kind == "mosquitto" or (
-        broker_kind == "auto" and mosquitto_binary() is not None
-    )
+    have_mosquitto = mosquitto_binary() is not None
+    if broker_kind == "mosquitto" and not have_mosquitto:
+        say(
+            "✗ --broker mosquitto: Mosquitto is not installed (./scripts/setup.sh, or "
+            "apt-get install mosquitto); not falling back to the embedded broker"
+        )
+        return 2
+    if broker_kind == "embedded" and not amqtt_available():
+        say("✗ --broker embedded: amqtt is not installed (pip install 'greentwin[embedded]')")
+        return 2
+    use_mosquitto = broker_kind == "mosquitto" or (broker_kind == "auto" and have_mosquitto)
     if use_mosquitto:
         broker = MosquittoBroker(run_dir / "broker", port=_port(1883))
         broker.start()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import os
 import re
 import subprocess
 import sys
@@ -116,3 +117,25 @@ def test_greentwin_up_brings_the_stack_up_and_stops_cleanly() -> None:
     assert "exited with status" not in text, text
     assert twin_ok, text
     assert text.rstrip().endswith("✓ stopped")
+
+
+def test_broker_mosquitto_is_passed_on_and_never_falls_back(tmp_path: Path) -> None:
+    """`--broker mosquitto` without Mosquitto fails clearly instead of starting the embedded
+    broker (which has no users or ACLs)."""
+    env = {**os.environ, "GREENTWIN_MOSQUITTO_BINARY": str(tmp_path / "no-mosquitto")}
+    out = subprocess.run(
+        [*GREENTWIN, "up", "--broker", "mosquitto", "--duration", "1", "--no-nodered"],
+        cwd=REPO_ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "Mosquitto is not installed" in out.stdout
+    assert "embedded" not in out.stdout.replace("not falling back to the embedded broker", "")
+    assert "online" not in out.stdout
+    bad = subprocess.run(
+        [*GREENTWIN, "up", "--broker", "nats"], cwd=REPO_ROOT, capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "nats" in bad.stderr
