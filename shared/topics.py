@@ -48,7 +48,7 @@ class TopicSpec(Generic[M]):
     qos: int
     retain: bool
     expiry_s: int | None  # MQTT 5 message expiry; None = never expires
-    publishers: str
+    publishers: tuple[str, ...]  # broker users (shared/users.py) that may publish it
     description: str
     # How a receiver takes it in (shared/inbox.py): safety and control before data; data is
     # latest-wins per topic.
@@ -59,6 +59,12 @@ class TopicSpec(Generic[M]):
     # The payload's sense-time stamp (ns since the epoch): a receiver drops messages older
     # than its age limit and refuses stamps from the future.
     stamp: str | None = field(default=None, kw_only=True)
+    # Broker users that read it (besides those that read everything, shared/users.py).
+    readers: tuple[str, ...] = field(default=(), kw_only=True)
+    # The parameter that any user may publish (own_write) or read (own_read) under its own
+    # user name: a glove's own samples, a node's own telemetry, every user's own status.
+    own_write: str | None = field(default=None, kw_only=True)
+    own_read: str | None = field(default=None, kw_only=True)
     params: tuple[str, ...] = field(init=False)
 
     def __post_init__(self) -> None:
@@ -116,11 +122,13 @@ GLOVE_SAMPLE = TopicSpec(
     0,
     False,
     2,
-    "glove_ingest",
+    ("glove_ingest",),
     "One 50 Hz glove reading (latest value wins; late ones expire).",
     lane="data",
     identity=(("glove", "glove"),),
     stamp="t_sense_ns",
+    readers=("predictor", "arm_commander", "twin_state"),
+    own_write="glove",
 )
 GLOVE_PREDICTED = TopicSpec(
     "glove_predicted",
@@ -129,11 +137,12 @@ GLOVE_PREDICTED = TopicSpec(
     0,
     False,
     2,
-    "predictor",
+    ("predictor",),
     "The hand predicted at t_target_ns.",
     lane="data",
     identity=(("glove", "glove"),),
     stamp="t_sense_ns",
+    readers=("arm_commander", "twin_state"),
 )
 ARM_COMMAND = TopicSpec(
     "arm_command",
@@ -142,7 +151,7 @@ ARM_COMMAND = TopicSpec(
     1,
     False,
     1,
-    "arm_commander",
+    ("arm_commander",),
     "Bounded joint command sent to the arm hardware.",
     lane="data",
     identity=(("arm", "arm"),),
@@ -154,10 +163,11 @@ ARM_STATE = TopicSpec(
     0,
     True,
     None,
-    "arm_commander",
+    ("arm_commander",),
     "Desired and reported joints, mode and safety status.",
     lane="data",
     identity=(("arm", "arm"),),
+    readers=("twin_state",),
 )
 ARM_REPLY = TopicSpec(
     "arm_reply",
@@ -166,10 +176,11 @@ ARM_REPLY = TopicSpec(
     1,
     False,
     10,
-    "arm_commander",
+    ("arm_commander",),
     "accepted / clamped / rejected answer to a twin arm target.",
     lane="control",
     identity=(("arm", "arm"),),
+    readers=("twin_state",),
 )
 ARM_ESTOP = TopicSpec(
     "arm_estop",
@@ -178,10 +189,11 @@ ARM_ESTOP = TopicSpec(
     1,
     True,
     None,
-    "twin_state, operator",
+    ("twin_state", "operator", "arm_commander"),
     "Emergency stop, latched until an authorized reset.",
     lane="safety",
     identity=(("arm", "arm"),),
+    readers=("arm_commander", "twin_state"),
 )
 TWIN_ARM_TARGET = TopicSpec(
     "twin_arm_target",
@@ -190,9 +202,10 @@ TWIN_ARM_TARGET = TopicSpec(
     1,
     False,
     2,
-    "twin_state",
+    ("twin_state",),
     "Arm target from the twin (Digital2Real, Digital2Digital).",
     lane="control",
+    readers=("arm_commander",),
 )
 TWIN_STATE = TopicSpec(
     "twin_state",
@@ -201,7 +214,7 @@ TWIN_STATE = TopicSpec(
     0,
     True,
     None,
-    "twin_state",
+    ("twin_state",),
     "The twin's state; version grows with every change.",
     lane="data",
 )
@@ -212,9 +225,10 @@ TWIN_MODE = TopicSpec(
     1,
     True,
     None,
-    "twin_state",
+    ("twin_state",),
     "Real2Digital, Digital2Real or Digital2Digital.",
     lane="safety",
+    readers=("arm_commander", "twin_state"),
 )
 PROBE_PING = TopicSpec(
     "probe_ping",
@@ -223,7 +237,7 @@ PROBE_PING = TopicSpec(
     0,
     False,
     5,
-    "latency_probe",
+    ("latency_probe",),
     "Clock-offset ping to a peer (t1).",
     lane="control",
 )
@@ -234,7 +248,7 @@ PROBE_ECHO = TopicSpec(
     0,
     False,
     5,
-    "latency_probe",
+    ("latency_probe",),
     "The peer's echo (t1, t2, t3).",
     lane="control",
     identity=(("peer", "peer"),),
@@ -246,10 +260,11 @@ PROBE_ESTIMATE = TopicSpec(
     0,
     True,
     60,
-    "latency_probe",
+    ("latency_probe",),
     "One-way latency, clock offset and effective latency of a link.",
     lane="data",
     identity=(("link", "link"),),
+    readers=("predictor", "twin_state"),
 )
 STATUS = TopicSpec(
     "status",
@@ -258,10 +273,12 @@ STATUS = TopicSpec(
     1,
     True,
     None,
-    "every service (levels = its broker user name, and its instance: main or a shard)",
+    (),
     "online, or the last will offline.",
     lane="control",
     identity=(("service", "service"), ("instance", "instance")),
+    readers=("twin_state",),
+    own_write="service",
 )
 GREENHOUSE_TELEMETRY = TopicSpec(
     "greenhouse_telemetry",
@@ -270,10 +287,11 @@ GREENHOUSE_TELEMETRY = TopicSpec(
     0,
     False,
     60,
-    "greenhouse nodes",
+    ("greenhouse_sim",),
     "DHT11, water level, spectrometer, LED and fan state.",
     lane="data",
     identity=(("node", "node"),),
+    own_write="node",
 )
 GREENHOUSE_COMMAND = TopicSpec(
     "greenhouse_command",
@@ -282,10 +300,12 @@ GREENHOUSE_COMMAND = TopicSpec(
     1,
     False,
     30,
-    "nodered",
+    ("nodered",),
     "LED and fan commands for a node.",
     lane="control",
     identity=(("node", "node"),),
+    readers=("greenhouse_sim",),
+    own_read="node",
 )
 GREENHOUSE_ALERT = TopicSpec(
     "greenhouse_alert",
@@ -294,7 +314,7 @@ GREENHOUSE_ALERT = TopicSpec(
     1,
     False,
     3600,
-    "nodered",
+    ("nodered",),
     "Water low, temperature out of band, sensor silent.",
     lane="control",
     identity=(("node", "node"),),

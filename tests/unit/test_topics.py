@@ -61,3 +61,21 @@ def test_catalogue_is_consistent() -> None:
 def test_generated_docs_are_fresh() -> None:
     stale = docgen.stale()
     assert not stale, f"run `greentwin docs`; stale: {[str(p) for p in stale]}"
+
+
+def test_publishers_and_readers_are_broker_users() -> None:
+    from shared.topics import CATALOGUE
+    from shared.users import SERVICE_USERS
+
+    for spec in CATALOGUE:
+        assert set(spec.publishers) <= set(SERVICE_USERS), spec.name
+        assert set(spec.readers) <= set(SERVICE_USERS), spec.name
+        assert spec.publishers or spec.own_write, f"{spec.name}: nobody may publish it"
+        for param in (spec.own_write, spec.own_read):
+            assert param is None or param in spec.params, spec.name
+
+
+def test_the_acl_file_is_generated_from_the_catalogue() -> None:
+    from services.stack import docgen
+
+    assert docgen.ACL.read_text() == docgen.acl_text(), "run `greentwin docs`"
