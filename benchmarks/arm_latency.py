@@ -34,16 +34,16 @@ from shared.topics import ARM_COMMAND, GLOVE_SAMPLE, TWIN_MODE
 READER = r"""
 import os, sys, time
 sys.path.insert(0, os.getcwd())
-from services.arm_commander import protocol
+from services.arm_commander import frames
 fd = int(sys.argv[1]); out = open(sys.argv[2], "w", buffering=1)
-p = protocol.FrameParser()
+p = frames.FrameParser()
 while True:
     data = os.read(fd, 4096)
     t = time.time_ns()
     if not data:
         break
     for f in p.feed(data):
-        if f.kind == protocol.CMD:
+        if f.kind == frames.CMD:
             out.write(f"{f.seq} {t}\n")
 """
 

@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from services.latency_probe.netmodel import DelayModel, Normal, preset
-from services.latency_probe.offset import NS_PER_S, Exchange, OffsetEstimator
+from services.latency_probe.offset_estimator import NS_PER_S, Exchange, OffsetEstimator
 
 MS = 1_000_000
 T0 = 1_700_000_000 * NS_PER_S

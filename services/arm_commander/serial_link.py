@@ -12,7 +12,7 @@ import logging
 import time
 from collections.abc import Callable
 
-from services.arm_commander import metrics, protocol
+from services.arm_commander import frames, metrics
 from services.arm_commander.drivers import DriverKind
 from services.arm_commander.safety import expired
 from shared.logs import event
@@ -36,7 +36,7 @@ class SerialDriver:
         self.baudrate = baudrate
         self._mode = mode
         self._writer: asyncio.StreamWriter | None = None
-        self._parser = protocol.FrameParser()
+        self._parser = frames.FrameParser()
         self._pending: dict[int, float] = {}
         self._reported: tuple[float, ...] | None = None
         self.flags = 0
@@ -67,7 +67,7 @@ class SerialDriver:
             metrics.DROPPED.labels(self.arm, "disconnected").inc()
             return False
         seq = cmd.seq & 0xFFFF
-        writer.write(protocol.encode_command(seq, cmd.joints.as_tuple()))
+        writer.write(frames.encode_command(seq, cmd.joints.as_tuple()))
         self._expire_pending()
         self._pending[seq] = time.monotonic()
         self.sent += 1
@@ -76,7 +76,7 @@ class SerialDriver:
     async def stop(self) -> None:
         """Release all outputs (used on shutdown); allowed in every mode: it moves nothing."""
         if self._writer is not None:
-            self._writer.write(protocol.encode_stop(0))
+            self._writer.write(frames.encode_stop(0))
             with contextlib.suppress(OSError):
                 await self._writer.drain()
 
@@ -118,12 +118,12 @@ class SerialDriver:
     def _on_bytes(self, data: bytes) -> None:
         before = dict(self._parser.errors)
         for frame in self._parser.feed(data):
-            if frame.kind == protocol.ACK:
+            if frame.kind == frames.ACK:
                 acked, _result = frame.ack()
                 if self._pending.pop(acked, None) is not None:
                     self.acks += 1
                     self.last_ack_s = time.monotonic()
-            elif frame.kind == protocol.STATE:
+            elif frame.kind == frames.STATE:
                 self._reported = frame.joints_deg()
                 self.flags = frame.flags()
         for reason, n in self._parser.errors.items():

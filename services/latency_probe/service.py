@@ -11,8 +11,7 @@ from functools import partial
 from pathlib import Path
 
 from services.latency_probe import metrics
-from services.latency_probe.clock import Clock
-from services.latency_probe.clocksync import ClockSync, ClockUnknown
+from services.latency_probe.peer_clocks import Clock, ClockSync, ClockUnknown
 from services.latency_probe.recorder import Recorder
 from services.latency_probe.settings import ProbeSettings
 from services.latency_probe.stages import (

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from services.arm_commander import protocol
+from services.arm_commander import frames
 from services.arm_commander.settings import ArmSettings
 from shared.topics import TWIN_ARM_TARGET, TWIN_MODE
 from tests.arm.conftest import StartArm
@@ -69,15 +69,15 @@ def test_avr_build_fits_an_uno(avr_elf: Path) -> None:
     assert sizes.get(".data", 0) + sizes.get(".bss", 0) < 2048  # SRAM
 
 
-def read_frames(fd: int, parser: protocol.FrameParser, seconds: float) -> list[protocol.Frame]:
-    frames: list[protocol.Frame] = []
+def read_frames(fd: int, parser: frames.FrameParser, seconds: float) -> list[frames.Frame]:
+    got: list[frames.Frame] = []
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         try:
-            frames.extend(parser.feed(os.read(fd, 4096)))
+            got.extend(parser.feed(os.read(fd, 4096)))
         except BlockingIOError:
             time.sleep(0.002)
-    return frames
+    return got
 
 
 @pytest.mark.skipif(not HAVE_SIMAVR, reason="libsimavr-dev not installed")
@@ -104,13 +104,13 @@ def test_simavr_run_sets_the_pulse_widths_and_the_watchdog_stops_them(
         fd = os.open(line.split()[1], os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         tty.setraw(fd)
         time.sleep(0.2)  # let the board boot (setup releases every output)
-        parser = protocol.FrameParser()
-        replies: list[protocol.Frame] = []
+        parser = frames.FrameParser()
+        replies: list[frames.Frame] = []
         far = (170.0, *SAFE[1:])  # beyond the base's ±90° limit: the board clamps it
-        os.write(fd, protocol.encode_command(1, far))
+        os.write(fd, frames.encode_command(1, far))
         replies += read_frames(fd, parser, 0.1)
         for seq in range(2, 22):  # 50 Hz for 0.4 s, ending on the safe pose
-            os.write(fd, protocol.encode_command(seq, SAFE))
+            os.write(fd, frames.encode_command(seq, SAFE))
             replies += read_frames(fd, parser, 0.02)
         replies += read_frames(fd, parser, WATCHDOG_MS / 1000 + 0.5)
         os.close(fd)
@@ -126,10 +126,10 @@ def test_simavr_run_sets_the_pulse_widths_and_the_watchdog_stops_them(
         if ln.startswith("pwm ")
     ]
     rx = [int(m.group(1)) for ln in lines if (m := re.match(r"rx t_us=(\d+)", ln))]
-    acks = {f.ack()[0]: f.ack()[1] for f in replies if f.kind == protocol.ACK}
-    states = [f for f in replies if f.kind == protocol.STATE]
-    assert acks.get(1) == protocol.ACK_CLAMPED, acks
-    assert sum(1 for s in range(2, 22) if acks.get(s) == protocol.ACK_OK) >= 15
+    acks = {f.ack()[0]: f.ack()[1] for f in replies if f.kind == frames.ACK}
+    states = [f for f in replies if f.kind == frames.STATE]
+    assert acks.get(1) == frames.ACK_CLAMPED, acks
+    assert sum(1 for s in range(2, 22) if acks.get(s) == frames.ACK_OK) >= 15
     assert states and [round(x, 2) for x in states[-1].joints_deg()] == list(SAFE)
     # The clamped command put the base at its 90° limit: 2500 µs (512 ticks).
     assert any(p["ch"] == 0 and p["off"] == 512 and p["full_off"] == 0 for p in pwm)

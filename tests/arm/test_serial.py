@@ -10,7 +10,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from services.arm_commander import metrics, protocol
+from services.arm_commander import frames, metrics
 from services.arm_commander.serial_link import HardwareRefused, SerialDriver
 from services.arm_commander.settings import ArmSettings
 from shared.schemas import ARM_JOINTS, ArmCommand, ArmJoints, now_ns
@@ -65,8 +65,8 @@ async def test_driver_refuses_hardware_frames_in_digital2digital(
         assert await read_for(master, 0.3) == b""
         current[0] = "Digital2Real"
         assert await drv.send(command(2))
-        frames = protocol.FrameParser().feed(await read_for(master, 0.3))
-        assert [f.seq for f in frames] == [2]
+        got = frames.FrameParser().feed(await read_for(master, 0.3))
+        assert [f.seq for f in got] == [2]
         t = now_ns()
         late = command(3).model_copy(update={"expires_ns": t - 1})
         assert await drv.send(late) is False  # never executed late
@@ -104,9 +104,9 @@ async def test_digital2digital_run_produces_no_hardware_frame_then_digital2real_
     await states.wait_for(lambda s: s.mode == "Digital2Real")
     await twin.publish(TWIN_ARM_TARGET, target({"base": 20.0}, cid="d2r"))
     wire = await read_for(master, 0.5)
-    frames = protocol.FrameParser().feed(wire)
-    assert frames and all(f.kind == protocol.CMD for f in frames)
-    assert len(cmds.items) >= len(frames) - 1
+    got = frames.FrameParser().feed(wire)
+    assert got and all(f.kind == frames.CMD for f in got)
+    assert len(cmds.items) >= len(got) - 1
 
 
 async def test_board_acks_and_reported_state_are_kept_apart_from_desired(
@@ -119,7 +119,7 @@ async def test_board_acks_and_reported_state_are_kept_apart_from_desired(
     arm = "arm1"
     svc = await start_arm(ArmSettings(driver="serial", port=port, arm=arm))
     await states.wait_for(lambda s: s.mode == "Digital2Real")
-    parser = protocol.FrameParser()
+    parser = frames.FrameParser()
 
     async def board() -> None:
         """A fake arm board: acks every command, reports 1° less on the base."""
@@ -129,11 +129,11 @@ async def test_board_acks_and_reported_state_are_kept_apart_from_desired(
             for f in parser.feed(data):
                 seq += 1
                 if seq == 3:
-                    os.write(master, b"\xa5garbage" + protocol.encode_ack(0, 0, 0)[:-1] + b"?")
+                    os.write(master, b"\xa5garbage" + frames.encode_ack(0, 0, 0)[:-1] + b"?")
                 j = list(f.joints_deg())
                 j[0] -= 1.0
-                os.write(master, protocol.encode_ack(seq, f.seq, 0))
-                os.write(master, protocol.encode_state(seq, j, 0))
+                os.write(master, frames.encode_ack(seq, f.seq, 0))
+                os.write(master, frames.encode_state(seq, j, 0))
 
     bad_before = sum(
         metrics.BAD_FRAMES.labels(arm, r)._value.get()  # type: ignore[attr-defined]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.latency_probe.offset import NS_PER_S, Exchange, OffsetEstimator
+from services.latency_probe.offset_estimator import NS_PER_S, Exchange, OffsetEstimator
 
 MS = 1_000_000
 

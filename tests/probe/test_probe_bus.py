@@ -11,9 +11,9 @@ from collections.abc import AsyncIterator, Callable, Mapping
 import pytest
 
 from services.latency_probe import metrics
-from services.latency_probe.clock import Clock
 from services.latency_probe.emulator import Relay
 from services.latency_probe.netmodel import PAPER_ONE_WAY_MS, preset
+from services.latency_probe.peer_clocks import Clock
 from services.latency_probe.service import Probe, run
 from services.latency_probe.settings import ProbeSettings
 from services.stack.broker import MosquittoBroker

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from services.arm_commander import protocol as p
+from services.arm_commander import frames as p
 
 GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "arm" / "golden_frames.txt"
 

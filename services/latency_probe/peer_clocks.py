@@ -1,4 +1,10 @@
-"""Clock offsets of the other hosts: this probe's pings and echoes on the bus.
+"""Clocks: this probe's own (`Clock`) and the other hosts' offsets from it (`ClockSync`,
+its pings and echoes on the bus; the estimation itself is `offset_estimator.py`).
+
+`Clock` is the wall clock, or (tests, experiments) one deliberately offset and drifting: a
+probe instance started with `GREENTWIN_PROBE_CLOCK_OFFSET_MS` / `..._CLOCK_DRIFT_PPM` stamps
+its pings and echoes as a host whose clock is that far off would, so the offset estimator can
+be tested end to end over a real broker on one machine.
 
 Each probe instance answers pings addressed to it (`probe/{probe_id}/ping`) with an echo on
 `probe/{origin}/echo`, and pings its `peers`; the echoes feed one `OffsetEstimator` per peer.
@@ -9,12 +15,12 @@ arithmetic.
 from __future__ import annotations
 
 import asyncio
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
 
 from services.latency_probe import metrics
-from services.latency_probe.clock import Clock
-from services.latency_probe.offset import Exchange, OffsetEstimate, OffsetEstimator
+from services.latency_probe.offset_estimator import Exchange, OffsetEstimate, OffsetEstimator
 from services.latency_probe.recorder import Recorder
 from services.latency_probe.settings import ProbeSettings
 from shared.mqtt import Bus
@@ -22,6 +28,25 @@ from shared.schemas import ProbeEcho, ProbePing
 from shared.topics import PROBE_ECHO, PROBE_PING
 
 Reject = Callable[..., None]
+
+
+class Clock:
+    """now_ns() = wall clock + offset + drift · (time since the clock was made)."""
+
+    def __init__(self, offset_ms: float = 0.0, drift_ppm: float = 0.0) -> None:
+        self.offset_ns = offset_ms * 1e6
+        self.drift = drift_ppm * 1e-6
+        self._t0 = time.time_ns()
+
+    def now_ns(self) -> int:
+        t = time.time_ns()
+        if not self.offset_ns and not self.drift:
+            return t
+        return int(t + self.offset_ns + self.drift * (t - self._t0))
+
+    def true_offset_ns(self, at_wall_ns: int) -> float:
+        """This clock minus the wall clock at a wall-clock moment (for tests)."""
+        return self.offset_ns + self.drift * (at_wall_ns - self._t0)
 
 
 class ClockUnknown(LookupError):
