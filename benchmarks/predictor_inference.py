@@ -63,7 +63,7 @@ def main() -> None:
 
     from services.predictor.data import fit_normalizer, load_takes, make_windows, phys_bounds_norm
     from services.predictor.env import HandMotionEnv
-    from services.predictor.policy import DDPGConfig, _sb3
+    from services.predictor.policy import DDPGConfig, make_agent
 
     ts = load_takes([DATA])
     norm = fit_normalizer(ts)
@@ -81,7 +81,7 @@ def main() -> None:
             DDPGConfig(steps=60, learning_starts=50),
         )
         env = HandMotionEnv(train, tiny, [1])
-    agent = _sb3(env, DDPGConfig(), 0.99)
+    agent = make_agent(env, DDPGConfig(), 0.99)
     obs0, _ = env.reset(seed=0)
     times = []
     for _ in range(args.repeat):

@@ -71,7 +71,8 @@ class _WarmDDPG(DDPG):
             group["lr"] = lr
 
 
-def _sb3(env: HandMotionEnv, cfg: DDPGConfig, gamma: float, *, warm: bool = False) -> DDPG:
+def make_agent(env: HandMotionEnv, cfg: DDPGConfig, gamma: float, *, warm: bool = False) -> DDPG:
+    """The Stable-Baselines3 DDPG agent the training runs (tests and benchmarks build it too)."""
     cls = _WarmDDPG if warm else DDPG
     agent = cls(
         "MlpPolicy",
@@ -256,7 +257,8 @@ def _zero_last_layer(model: DDPG) -> None:
             last.bias.zero_()
 
 
-def _extract(model: DDPG) -> tuple[torch.nn.Sequential, torch.nn.Sequential]:
+def extract_networks(model: DDPG) -> tuple[torch.nn.Sequential, torch.nn.Sequential]:
+    """Plain torch copies of a trained agent's actor and critic (what a model file keeps)."""
     actor_sd = {k: v.detach().clone() for k, v in model.actor.mu.state_dict().items()}
     critic_sd = {k: v.detach().clone() for k, v in model.critic.q_networks[0].state_dict().items()}
     sizes_a = [int(actor_sd["0.weight"].shape[1])] + [
@@ -327,9 +329,9 @@ def train_ddpg(
         for k in horizons:
             t0 = time.perf_counter()
             env = HandMotionEnv(train, model, [k])
-            agent = _sb3(env, cfg, gamma)
+            agent = make_agent(env, cfg, gamma)
             agent.learn(total_timesteps=cfg.steps)
-            model.actors[k], model.critics[k] = _extract(agent)
+            model.actors[k], model.critics[k] = extract_networks(agent)
             _report(progress, kind, k, cfg.steps, time.perf_counter() - t0)
         prov["gamma"] = gamma
         model.provenance = prov
@@ -341,7 +343,7 @@ def train_ddpg(
     model = PredictorModel(kind, norm, 20, horizons, weights, bounds, {}, residual=parts, name=kind)
     t0 = time.perf_counter()
     env = HandMotionEnv(train, model, horizons)
-    agent = _sb3(env, cfg, gamma, warm=True)
+    agent = make_agent(env, cfg, gamma, warm=True)
     _zero_last_layer(agent)
     if cfg.pretrain_epochs:
         prov["pretrain_validation"] = [
@@ -355,7 +357,7 @@ def train_ddpg(
     keep.restore()
     prov["validation_mse"] = [[int(t), round(v, 8)] for t, v in keep.history]
     prov["kept_step"] = keep.best_step
-    model.actors[0], model.critics[0] = _extract(agent)
+    model.actors[0], model.critics[0] = extract_networks(agent)
     _report(progress, kind, 0, cfg.steps, time.perf_counter() - t0)
     prov.update({"gamma": gamma, "ridge_alpha": {str(k): a for k, a in alphas.items()}})
     model.provenance = prov

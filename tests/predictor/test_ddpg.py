@@ -80,16 +80,16 @@ def test_tiny_training_save_load_predict(tiny_model_path: Path, tmp_path: Path) 
 def test_direct_actor_call_matches_sb3_predict() -> None:
     from stable_baselines3 import DDPG
 
-    from services.predictor.policy import _extract, _sb3
+    from services.predictor.policy import extract_networks, make_agent
 
     train, norm, bounds = _data()
     model = train_ddpg(
         "ddpg_paper", train, {}, norm, bounds, DDPGConfig(steps=60, learning_starts=50)
     )
     env = HandMotionEnv(train, model, [1])
-    agent: DDPG = _sb3(env, DDPGConfig(steps=200, learning_starts=50), 0.99)
+    agent: DDPG = make_agent(env, DDPGConfig(steps=200, learning_starts=50), 0.99)
     agent.learn(200)
-    actor, _ = _extract(agent)
+    actor, _ = extract_networks(agent)
     obs = np.stack([env.reset(seed=i)[0] for i in range(5)])
     sb3, _ = agent.predict(obs, deterministic=True)
     with torch.no_grad():
@@ -185,3 +185,24 @@ def test_leave_people_out_cross_validation_pools_every_fold() -> None:
     ts = load_takes([FIXTURE], "dynamic")
     expected = sum(len(a) - 20 for a in ts.angles)  # every window of every person, once
     assert report["results"][0]["n"] == expected
+
+
+def _weights(model: PredictorModel) -> list[torch.Tensor]:
+    return [p.detach().clone() for k in sorted(model.actors) for p in model.actors[k].parameters()]
+
+
+@pytest.mark.parametrize("kind", ["ddpg_paper", "ddpg"])
+def test_training_twice_with_one_seed_gives_the_same_model(kind: str) -> None:
+    """Stable-Baselines3's determinism test: same seed, same data → the same weights; another
+    seed → other weights."""
+    train, norm, bounds = _data()
+    val = {k: w for k, w in train.items()} if kind == "ddpg" else {}
+
+    def fit(seed: int) -> list[torch.Tensor]:
+        cfg = DDPGConfig(steps=120, learning_starts=50, seed=seed)
+        return _weights(train_ddpg(kind, train, val, norm, bounds, cfg))  # type: ignore[arg-type]
+
+    first, again, other = fit(3), fit(3), fit(4)
+    assert len(first) == len(again) > 0
+    assert all(torch.equal(a, b) for a, b in zip(first, again, strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(first, other, strict=True))
