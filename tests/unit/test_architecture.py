@@ -54,7 +54,9 @@ def test_no_service_imports_another() -> None:
 
 def test_every_file_the_architecture_page_names_exists() -> None:
     text = (ROOT / "docs" / "architecture.md").read_text()
-    named = set(re.findall(r"`((?:shared|services|firmware|mosquitto|tests|docs)/[^`*{}<>]+)`", text))
+    named = set(
+        re.findall(r"`((?:shared|services|firmware|mosquitto|tests|docs)/[^`*{}<>]+)`", text)
+    )
     assert len(named) > 25, named
     missing = sorted(n for n in named if not (ROOT / n.rstrip("/")).exists())
     assert not missing, missing
