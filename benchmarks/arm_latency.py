@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import os
 import sys
 import tempfile
@@ -26,7 +25,7 @@ import numpy as np
 from services.arm_commander.service import ArmService
 from services.arm_commander.settings import ArmSettings
 from services.stack.broker import MosquittoBroker
-from shared.mqtt import Bus
+from shared.mqtt import Bus, hold
 from shared.schemas import ArmCommand, GloveSample, HandAngles, Hop, TwinMode, now_ns
 from shared.settings import BusSettings
 from shared.topics import ARM_COMMAND, GLOVE_SAMPLE, TWIN_MODE
@@ -78,10 +77,7 @@ async def run_mode(mode: str, n: int, broker: MosquittoBroker, tmp: Path) -> dic
     watch = bus("watch", "greentwin_admin")
     watch.subscribe(ARM_COMMAND, on_cmd, observe=True)
     twin, glove = bus("twin_state", "twin_state"), bus("glove_ingest", "glove_ingest")
-    stack = contextlib.AsyncExitStack()  # each bus runs as `async with bus`
-    for b in (arm_bus, watch, twin, glove):
-        await stack.enter_async_context(b)
-    tasks: list[asyncio.Task[None]] = []
+    tasks = [asyncio.create_task(hold(b)) for b in (arm_bus, watch, twin, glove)]
     for b in (arm_bus, watch, twin, glove):
         await b.wait_connected(10)
     tasks.append(asyncio.create_task(svc.run()))
@@ -109,7 +105,6 @@ async def run_mode(mode: str, n: int, broker: MosquittoBroker, tmp: Path) -> dic
     for t in tasks:
         t.cancel()
     await asyncio.gather(*tasks, return_exceptions=True)
-    await stack.aclose()
     os.close(slave)
     reader.terminate()
     await reader.wait()

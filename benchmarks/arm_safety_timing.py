@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import logging
 import tempfile
 from collections.abc import Mapping
@@ -20,7 +19,7 @@ import numpy as np
 from services.arm_commander.service import ArmService
 from services.arm_commander.settings import ArmSettings
 from services.stack.broker import MosquittoBroker
-from shared.mqtt import Bus
+from shared.mqtt import Bus, hold
 from shared.schemas import ArmCommand, ArmState, EStop, GloveSample, HandAngles, TwinMode, now_ns
 from shared.settings import BusSettings
 from shared.topics import ARM_COMMAND, ARM_ESTOP, ARM_STATE, GLOVE_SAMPLE, TWIN_MODE
@@ -67,10 +66,7 @@ async def run(broker: MosquittoBroker, trials: int) -> None:
         bus("op", "operator"),
     )
     buses = (arm_bus, watch, twin, glove, op)
-    stack = contextlib.AsyncExitStack()  # each bus runs as `async with bus`
-    for b in buses:
-        await stack.enter_async_context(b)
-    tasks: list[asyncio.Task[None]] = []
+    tasks = [asyncio.create_task(hold(b)) for b in buses]
     for b in buses:
         await b.wait_connected(10)
     tasks.append(asyncio.create_task(svc.run()))
@@ -115,7 +111,6 @@ async def run(broker: MosquittoBroker, trials: int) -> None:
     for t in tasks:
         t.cancel()
     await asyncio.gather(*tasks, return_exceptions=True)
-    await stack.aclose()
     print(
         f"{trials} trials, 50 Hz glove, halt_after_s = {svc.config.halt_after_s}, "
         f"period {svc.config.period_s}"

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import os
 import sys
 import tempfile
@@ -30,7 +29,7 @@ import numpy as np
 from services.glove_ingest import frames
 from services.glove_ingest.synthetic import synthetic_frame
 from services.stack.broker import MosquittoBroker
-from shared.mqtt import Bus
+from shared.mqtt import Bus, hold
 from shared.schemas import GloveSample, HandAngles, now_ns
 from shared.settings import BusSettings
 from shared.topics import GLOVE_SAMPLE
@@ -60,16 +59,19 @@ async def bus_for(broker: MosquittoBroker, site: str, user: str, setup: object =
     )
     if setup is not None:
         setup(bus)  # type: ignore[operator]
-    await BUSES.enter_async_context(bus)
+    TASKS.append(asyncio.get_running_loop().create_task(hold(bus)))
     await bus.wait_connected(10)
     return bus
 
 
-BUSES = contextlib.AsyncExitStack()  # every bench bus, each run as `async with bus`
+TASKS: list[asyncio.Task[None]] = []
 
 
 async def stop_buses() -> None:
-    await BUSES.aclose()
+    for t in TASKS:
+        t.cancel()
+    await asyncio.gather(*TASKS, return_exceptions=True)
+    TASKS.clear()
 
 
 def scrape_published(port: int) -> float:

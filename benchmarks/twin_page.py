@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import sys
 from pathlib import Path
 
@@ -22,9 +21,9 @@ from playwright.async_api import async_playwright
 from twin_harness import VIEWER, pct, publish_samples, stack
 
 from services.stack.browser import HEADLESS_ARGS, chromium_binary
+from shared.mqtt import hold
 
 READY = "Boolean(window.greentwin && window.greentwin.applied)"
-
 CHROMIUM = chromium_binary() or "/usr/bin/chromium"
 ARGS = list(HEADLESS_ARGS)
 
@@ -46,8 +45,7 @@ async def main() -> None:
     args = ap.parse_args()
     with stack() as st:
         pub = st.bus("bench-glove", "glove_ingest")
-        buses = contextlib.AsyncExitStack()  # the bus runs as `async with bus`
-        await buses.enter_async_context(pub)
+        pub_task = asyncio.create_task(hold(pub))
         await pub.wait_connected()
         async with async_playwright() as p:
             browser = await p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
@@ -77,7 +75,8 @@ async def main() -> None:
                 " apply: g.applyMs, render: g.renderMs, lag: g.lagMs, applied: g.applied}; })()"
             )
             await browser.close()
-        await buses.aclose()
+        pub_task.cancel()
+        await asyncio.gather(pub_task, return_exceptions=True)
     print(
         f"Chromium headless, WebGL={webgl} ({renderer}); {n} samples at 50 Hz, "
         f"{args.gloves} glove(s); sync={args.sync}; states applied: {len(data['scene'])}"

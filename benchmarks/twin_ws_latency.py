@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import re
 import sys
 from collections.abc import Mapping
@@ -23,6 +22,7 @@ import websockets
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from twin_harness import VIEWER, Stack, pct, publish_samples, stack
 
+from shared.mqtt import hold
 from shared.schemas import GloveSample, TwinState, now_ns
 from shared.topics import GLOVE_SAMPLE, TWIN_STATE
 
@@ -71,17 +71,15 @@ async def run_ws(st: Stack, clients: int, seconds: float) -> tuple[list[Latencie
     ]
     await asyncio.wait_for(asyncio.gather(*(r.wait() for r in readies)), 30)
     pub = st.bus("bench-glove", "glove_ingest")
-    buses = contextlib.AsyncExitStack()  # the bus runs as `async with bus`
-    await buses.enter_async_context(pub)
+    pub_task = asyncio.create_task(hold(pub))
     await pub.wait_connected()
     await asyncio.sleep(0.5)
     n = int(seconds * 50)
     await publish_samples(pub, n)
     await asyncio.sleep(1.0)
-    for t in tasks:
+    for t in [*tasks, pub_task]:
         t.cancel()
-    await asyncio.gather(*tasks, return_exceptions=True)
-    await buses.aclose()
+    await asyncio.gather(*tasks, pub_task, return_exceptions=True)
     return lats, n
 
 
@@ -103,16 +101,16 @@ async def run_mqtt(st: Stack, seconds: float, which: str) -> tuple[Latencies, in
     else:
         sub.subscribe(TWIN_STATE, on_state, observe=True)
     pub = st.bus("bench-glove", "glove_ingest")
-    buses = contextlib.AsyncExitStack()  # each bus runs as `async with bus`
-    for b in (sub, pub):
-        await buses.enter_async_context(b)
+    tasks = [asyncio.create_task(hold(sub)), asyncio.create_task(hold(pub))]
     await sub.wait_connected()
     await pub.wait_connected()
     await asyncio.sleep(0.5)
     n = int(seconds * 50)
     await publish_samples(pub, n)
     await asyncio.sleep(1.0)
-    await buses.aclose()
+    for t in tasks:
+        t.cancel()
+    await asyncio.gather(*tasks, return_exceptions=True)
     return lat, n
 
 
