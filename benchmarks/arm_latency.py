@@ -24,7 +24,7 @@ import numpy as np
 
 from services.arm_commander.service import ArmService
 from services.arm_commander.settings import ArmSettings
-from shared.broker import MosquittoBroker
+from services.stack.broker import MosquittoBroker
 from shared.mqtt import Bus, hold
 from shared.schemas import ArmCommand, GloveSample, HandAngles, Hop, TwinMode, now_ns
 from shared.settings import BusSettings
@@ -33,16 +33,16 @@ from shared.topics import ARM_COMMAND, GLOVE_SAMPLE, TWIN_MODE
 READER = r"""
 import os, sys, time
 sys.path.insert(0, os.getcwd())
-from services.arm_commander import protocol
+from services.arm_commander import frames
 fd = int(sys.argv[1]); out = open(sys.argv[2], "w", buffering=1)
-p = protocol.FrameParser()
+p = frames.FrameParser()
 while True:
     data = os.read(fd, 4096)
     t = time.time_ns()
     if not data:
         break
     for f in p.feed(data):
-        if f.kind == protocol.CMD:
+        if f.kind == frames.CMD:
             out.write(f"{f.seq} {t}\n")
 """
 
@@ -80,7 +80,7 @@ async def run_mode(mode: str, n: int, broker: MosquittoBroker, tmp: Path) -> dic
     tasks = [asyncio.create_task(hold(b)) for b in (arm_bus, watch, twin, glove)]
     for b in (arm_bus, watch, twin, glove):
         await b.wait_connected(10)
-    tasks.append(asyncio.create_task(hold(svc)))
+    tasks.append(asyncio.create_task(svc.run()))
     await twin.publish(
         TWIN_MODE, TwinMode(mode="Real2Digital", version=1, t_ns=now_ns(), by="bench")
     )

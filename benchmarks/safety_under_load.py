@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.broker import MosquittoBroker, free_port
+from services.stack.broker import MosquittoBroker, free_port
 from shared.mqtt import Bus
 from shared.schemas import ArmCommand, ArmState, EStop, GloveSample, HandAngles, now_ns
 from shared.settings import BusSettings

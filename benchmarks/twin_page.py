@@ -20,9 +20,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from playwright.async_api import async_playwright
 from twin_harness import VIEWER, pct, publish_samples, stack
 
-from services.twin_state.browser import HEADLESS_ARGS, chromium_binary
+from services.stack.browser import HEADLESS_ARGS, chromium_binary
 from shared.mqtt import hold
 
+READY = "Boolean(window.greentwin && window.greentwin.applied)"
 CHROMIUM = chromium_binary() or "/usr/bin/chromium"
 ARGS = list(HEADLESS_ARGS)
 
@@ -51,7 +52,9 @@ async def main() -> None:
             page = await browser.new_page(viewport={"width": 1200, "height": 700})
             query = "?sync=1" if args.sync else ""
             await page.goto(f"{st.url}/{query}#token={VIEWER}")
-            await page.wait_for_function("window.greentwin && window.greentwin.applied > 0")
+            # polled from here: the page's CSP forbids wait_for_function's eval
+            while not await page.evaluate(READY):  # noqa: ASYNC110 (a page, not an Event)
+                await asyncio.sleep(0.05)
             webgl = await page.evaluate("window.greentwin.webgl")
             renderer = await page.evaluate(
                 "(() => { const g = document.createElement('canvas').getContext('webgl2');"

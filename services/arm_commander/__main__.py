@@ -11,12 +11,11 @@ from services.arm_commander.guarding import load_guard
 from services.arm_commander.service import body_for
 from services.arm_commander.settings import ArmSettings
 from shared.armmodel.scene import SceneError
-from shared.runner import run_service
+from shared.runner import run_service, service_app
 
 
-def main() -> int:
+def start(settings: ArmSettings) -> int:
     try:
-        settings = ArmSettings()
         ArmConfig.load(settings.config_file)  # a bad per-arm file stops here, not mid-run
         load_guard(settings.scene_file)  # and so does a bad greenhouse layout
     except (ValidationError, OSError, SceneError) as exc:
@@ -25,5 +24,7 @@ def main() -> int:
     return run_service("arm_commander", settings, body_for(settings))
 
 
+app = service_app("arm_commander", ArmSettings, start)
+
 if __name__ == "__main__":
-    sys.exit(main())
+    app()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from services.twin_state.api import WEB_DIR
-from services.twin_state.browser import HEADLESS_ARGS, chromium_binary
+from services.stack.browser import HEADLESS_ARGS, chromium_binary
 from shared.armmodel.model import QposMap
 from shared.armmodel.scene import default_scene
 from shared.armmodel.world import build_world

@@ -80,16 +80,16 @@ def test_tiny_training_save_load_predict(tiny_model_path: Path, tmp_path: Path) 
 def test_direct_actor_call_matches_sb3_predict() -> None:
     from stable_baselines3 import DDPG
 
-    from services.predictor.policy import _extract, _sb3
+    from services.predictor.policy import extract_networks, make_agent
 
     train, norm, bounds = _data()
     model = train_ddpg(
         "ddpg_paper", train, {}, norm, bounds, DDPGConfig(steps=60, learning_starts=50)
     )
     env = HandMotionEnv(train, model, [1])
-    agent: DDPG = _sb3(env, DDPGConfig(steps=200, learning_starts=50), 0.99)
+    agent: DDPG = make_agent(env, DDPGConfig(steps=200, learning_starts=50), 0.99)
     agent.learn(200)
-    actor, _ = _extract(agent)
+    actor, _ = extract_networks(agent)
     obs = np.stack([env.reset(seed=i)[0] for i in range(5)])
     sb3, _ = agent.predict(obs, deterministic=True)
     with torch.no_grad():
@@ -100,7 +100,7 @@ def test_direct_actor_call_matches_sb3_predict() -> None:
 def test_evaluate_cli_writes_the_interface_json(tmp_path: Path) -> None:
     out = tmp_path / "eval.json"
     cmd = [
-        sys.executable, "-m", "shared.cli", "predictor", "evaluate",
+        sys.executable, "-m", "services.stack.cli", "predictor", "evaluate",
         "--train", str(FIXTURE / "001"), "--train", str(FIXTURE / "002"),
         "--test", str(FIXTURE / "003"), "--signs", "dynamic", "--horizons", "20,60",
         "--predictors", "hold,constant_velocity,kalman,linear", "--json", str(out),
@@ -130,7 +130,7 @@ def test_evaluate_cli_writes_the_interface_json(tmp_path: Path) -> None:
 
 def test_evaluate_cli_rejects_an_unknown_predictor(tmp_path: Path) -> None:
     cmd = [
-        sys.executable, "-m", "shared.cli", "predictor", "evaluate",
+        sys.executable, "-m", "services.stack.cli", "predictor", "evaluate",
         "--train", str(FIXTURE / "001"), "--test", str(FIXTURE / "003"),
         "--predictors", "hold,oracle",
     ]  # fmt: skip
@@ -141,7 +141,7 @@ def test_evaluate_cli_rejects_an_unknown_predictor(tmp_path: Path) -> None:
 def test_train_cli_writes_a_model_file_with_its_provenance(tmp_path: Path) -> None:
     out = tmp_path / "m.pt"
     cmd = [
-        sys.executable, "-m", "shared.cli", "predictor", "train",
+        sys.executable, "-m", "services.stack.cli", "predictor", "train",
         "--data", str(FIXTURE), "--out", str(out), "--steps", "200", "--horizons", "20,60",
     ]  # fmt: skip
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
@@ -185,3 +185,24 @@ def test_leave_people_out_cross_validation_pools_every_fold() -> None:
     ts = load_takes([FIXTURE], "dynamic")
     expected = sum(len(a) - 20 for a in ts.angles)  # every window of every person, once
     assert report["results"][0]["n"] == expected
+
+
+def _weights(model: PredictorModel) -> list[torch.Tensor]:
+    return [p.detach().clone() for k in sorted(model.actors) for p in model.actors[k].parameters()]
+
+
+@pytest.mark.parametrize("kind", ["ddpg_paper", "ddpg"])
+def test_training_twice_with_one_seed_gives_the_same_model(kind: str) -> None:
+    """Stable-Baselines3's determinism test: same seed, same data → the same weights; another
+    seed → other weights."""
+    train, norm, bounds = _data()
+    val = {k: w for k, w in train.items()} if kind == "ddpg" else {}
+
+    def fit(seed: int) -> list[torch.Tensor]:
+        cfg = DDPGConfig(steps=120, learning_starts=50, seed=seed)
+        return _weights(train_ddpg(kind, train, val, norm, bounds, cfg))  # type: ignore[arg-type]
+
+    first, again, other = fit(3), fit(3), fit(4)
+    assert len(first) == len(again) > 0
+    assert all(torch.equal(a, b) for a, b in zip(first, again, strict=True))
+    assert not all(torch.equal(a, b) for a, b in zip(first, other, strict=True))

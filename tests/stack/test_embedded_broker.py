@@ -6,8 +6,8 @@ import asyncio
 from collections.abc import Iterator, Mapping
 
 import pytest
+from services.stack.embedded_broker import EmbeddedBroker, amqtt_available
 
-from shared.embedded_broker import EmbeddedBroker, amqtt_available
 from shared.mqtt import Bus, hold
 from shared.schemas import GloveSample, HandAngles, Message, TwinMode, now_ns
 from shared.settings import BusSettings
@@ -59,8 +59,10 @@ async def test_typed_round_trip_retained_and_bad_input(embedded: EmbeddedBroker,
         async with asyncio.timeout(5):
             while len(got) < 4:
                 await asyncio.sleep(0.02)
-        assert got[0] == mode
-        assert [m.seq for m in got[1:] if isinstance(m, GloveSample)] == [0, 1, 2]
+        # The retained mode (safety lane) and the samples (data) are handled by separate
+        # tasks, so their order relative to each other is not fixed; within a lane it is.
+        assert [m for m in got if isinstance(m, TwinMode)] == [mode]
+        assert [m.seq for m in got if isinstance(m, GloveSample)] == [0, 1, 2]
     finally:
         for t in tasks:
             t.cancel()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import os
 import re
 import subprocess
 import sys
@@ -12,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
+from services.stack.broker import REPO_ROOT
 from services.stack.plan import Proc
 from services.stack.supervisor import Supervisor
-from shared.broker import REPO_ROOT
 
 
 async def test_a_dying_process_is_reported_and_restarted(tmp_path: Path) -> None:
@@ -82,15 +83,17 @@ def _state(pid: int) -> str:
         return "Z"
 
 
+GREENTWIN = (sys.executable, "-m", "services.stack.cli")
+
+
 @pytest.mark.integration
 @pytest.mark.slow
 @pytest.mark.timeout(300)
 def test_greentwin_up_brings_the_stack_up_and_stops_cleanly() -> None:
-    exe = Path(sys.executable).parent / "greentwin"
     lines: list[str] = []
     twin_ok = False
     with subprocess.Popen(
-        [str(exe), "up", "--duration", "12", "--ready-timeout", "120"],
+        [*GREENTWIN, "up", "--duration", "12", "--ready-timeout", "120"],
         cwd=REPO_ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -114,3 +117,25 @@ def test_greentwin_up_brings_the_stack_up_and_stops_cleanly() -> None:
     assert "exited with status" not in text, text
     assert twin_ok, text
     assert text.rstrip().endswith("✓ stopped")
+
+
+def test_broker_mosquitto_is_passed_on_and_never_falls_back(tmp_path: Path) -> None:
+    """`--broker mosquitto` without Mosquitto fails clearly instead of starting the embedded
+    broker (which has no users or ACLs)."""
+    env = {**os.environ, "GREENTWIN_MOSQUITTO_BINARY": str(tmp_path / "no-mosquitto")}
+    out = subprocess.run(
+        [*GREENTWIN, "up", "--broker", "mosquitto", "--duration", "1", "--no-nodered"],
+        cwd=REPO_ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "Mosquitto is not installed" in out.stdout
+    assert "embedded" not in out.stdout.replace("not falling back to the embedded broker", "")
+    assert "online" not in out.stdout
+    bad = subprocess.run(
+        [*GREENTWIN, "up", "--broker", "nats"], cwd=REPO_ROOT, capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "nats" in bad.stderr

@@ -10,12 +10,13 @@ import shutil
 import sys
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from services.stack.broker import MosquittoBroker
+from services.stack.browser import HEADLESS_ARGS, chromium_binary
 from services.twin_state.api import WEB_DIR
-from services.twin_state.browser import HEADLESS_ARGS, chromium_binary
-from shared.broker import MosquittoBroker
 from shared.schemas import ArmCommand, Prediction, now_ns
 from shared.topics import ARM_COMMAND, GLOVE_PREDICTED, TWIN_ARM_TARGET
 from tests.conftest import BusFactory
@@ -37,8 +38,12 @@ if not (WEB_DIR / "node_modules" / "three" / "build" / "three.module.js").exists
     )
 
 
-async def wait_js(page: object, expr: str, timeout: float = 15.0) -> None:
-    await page.wait_for_function(expr, timeout=timeout * 1000)  # type: ignore[attr-defined]
+async def wait_js(page: Any, expr: str, timeout: float = 15.0) -> None:
+    """Until `expr` is true on the page. Polled from here: the page's CSP forbids the eval
+    that Playwright's own wait_for_function needs."""
+    async with asyncio.timeout(timeout):
+        while not await page.evaluate(f"Boolean({expr})"):
+            await asyncio.sleep(0.05)
 
 
 @pytest.mark.slow

@@ -3,19 +3,20 @@
 A demo convenience, not a deployment: it speaks MQTT 3.1.1 only (so no message expiry:
 services run with `GREENTWIN_MQTT_PROTOCOL=3.1.1`), listens on 127.0.0.1 only, and has no
 users or ACLs. `greentwin up` uses it only when no Mosquitto binary is found.
-Run as `python -m shared.embedded_broker --port N`.
+Run as `python -m services.stack.embedded_broker --port N`.
 """
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import signal
 import subprocess
 import sys
-from typing import Any
+from typing import Annotated, Any
 
-from shared.broker import BrokerError, end_process, free_port, wait_listening
+import typer
+
+from services.stack.broker import BrokerError, end_process, free_port, wait_listening
 
 
 def amqtt_available() -> bool:
@@ -54,7 +55,7 @@ class EmbeddedBroker:
 
     def start(self, timeout: float = 15.0) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "shared.embedded_broker", "--port", str(self.port)],
+            [sys.executable, "-m", "services.stack.embedded_broker", "--port", str(self.port)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
         )
@@ -69,12 +70,14 @@ class EmbeddedBroker:
         end_process(proc, signal.SIGTERM)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--port", type=int, default=1883)
-    args = parser.parse_args()
-    asyncio.run(serve(args.port))
+app = typer.Typer(add_completion=False)
+
+
+@app.command()
+def main(port: Annotated[int, typer.Option(help="TCP port on 127.0.0.1")] = 1883) -> None:
+    """An MQTT 3.1.1 broker on loopback, without users or ACLs (demos only)."""
+    asyncio.run(serve(port))
 
 
 if __name__ == "__main__":
-    main()
+    app()
