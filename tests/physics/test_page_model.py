@@ -9,8 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from services.twin_state.api import WEB_DIR
 from services.stack.browser import HEADLESS_ARGS, chromium_binary
+from services.twin_state.api import WEB_DIR
 from shared.armmodel.model import QposMap
 from shared.armmodel.scene import default_scene
 from shared.armmodel.world import build_world

@@ -6,8 +6,8 @@ import asyncio
 from collections.abc import Iterator, Mapping
 
 import pytest
-from services.stack.embedded_broker import EmbeddedBroker, amqtt_available
 
+from services.stack.embedded_broker import EmbeddedBroker, amqtt_available
 from shared.mqtt import Bus, hold
 from shared.schemas import GloveSample, HandAngles, Message, TwinMode, now_ns
 from shared.settings import BusSettings
