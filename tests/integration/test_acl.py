@@ -85,6 +85,7 @@ def test_a_glove_user_publishes_only_under_its_own_name(
     allowed = {t for (t, _, _), ok in zip(rows, got, strict=True) if ok}
     assert allowed == {
         f"{ROOT}/{site}/glove/g1/sample",
+        f"{ROOT}/{site}/glove/g1/online",  # a glove announces itself to predictor shards
         f"{ROOT}/{site}/status/g1/x1",
         f"{ROOT}/{site}/greenhouse/g1/telemetry",
     }
