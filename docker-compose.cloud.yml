@@ -13,7 +13,7 @@ services:
   broker:
     extends: { file: compose/services.yml, service: broker }
     ports:
-      - "8883:8883"
+      - "${GREENTWIN_MQTT_TLS_PUBLISH_PORT:-8883}:8883"
     volumes:
       - ./mosquitto/tls.conf:/mosquitto/config/conf.d/tls.conf:ro
       - ${GREENTWIN_CERTS_DIR:-./certs}:/mosquitto/certs:ro

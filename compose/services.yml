@@ -9,14 +9,43 @@ x-bus: &bus
   GREENTWIN_MQTT_PORT: "1883"
   GREENTWIN_MQTT_SITE: ${GREENTWIN_SITE:-gh1}
 
+# Base images are build arguments: the official ones by default; scripts/docker-bases.sh
+# builds stand-ins where no registry is reachable. GREENTWIN_BUILD_NETWORK=host where the
+# engine has no bridge (scripts/compose-smoke.sh).
 x-service: &service
   image: greentwin:${GREENTWIN_VERSION:-latest}
-  build: ..
+  build:
+    context: ..
+    network: ${GREENTWIN_BUILD_NETWORK:-default}
+    args:
+      PYTHON_BASE: ${GREENTWIN_PYTHON_BASE:-python:3.11-slim}
+      NODE_BASE: ${GREENTWIN_NODE_BASE:-node:20-slim}
+      # torch's CPU build: PyTorch's CPU index by default, or a wheel folder/URL.
+      PIP_EXTRA_INDEX_URL: ${GREENTWIN_PIP_EXTRA_INDEX_URL-https://download.pytorch.org/whl/cpu}
+      PIP_FIND_LINKS: ${GREENTWIN_PIP_FIND_LINKS:-}
   restart: unless-stopped
+
+# Healthchecks are cheap (bash's /dev/tcp, no interpreter start) and patient: on a loaded
+# 2-core host a Python start alone took 4.6 s, so a 5 s timeout failed every check. Failures
+# in start_period do not count; the 5 s interval is what makes "healthy" come early.
+x-health: &health
+  interval: 5s
+  timeout: 30s
+  retries: 6
+  start_period: 120s
+
+# HTTP 200 from the container's own HEALTH_PORT and HEALTH_PATH (default /metrics).
+x-http-health: &http-health
+  test: ["CMD", "bash", "-c", "exec 3<>/dev/tcp/127.0.0.1/$$HEALTH_PORT && printf 'GET %s HTTP/1.0\\r\\n\\r\\n' \"$${HEALTH_PATH:-/metrics}\" >&3 && read -r _ code _ <&3 && [ \"$$code\" = 200 ]"]
+  <<: *health
 
 services:
   broker:
-    build: ../mosquitto
+    build:
+      context: ../mosquitto
+      network: ${GREENTWIN_BUILD_NETWORK:-default}
+      args:
+        MOSQUITTO_BASE: ${GREENTWIN_MOSQUITTO_BASE:-eclipse-mosquitto:2.0.18}
     image: greentwin-mosquitto:${GREENTWIN_VERSION:-latest}
     restart: unless-stopped
     ports:
@@ -36,14 +65,15 @@ services:
     volumes:
       - broker-data:/mosquitto/data
     healthcheck:
-      test: ["CMD-SHELL", "mosquitto_sub -h 127.0.0.1 -u greentwin_admin -P \"$$GREENTWIN_MQTT_PASSWORD_GREENTWIN_ADMIN\" -t '$$SYS/broker/uptime' -C 1 -W 3"]
-      interval: 10s
-      timeout: 5s
-      retries: 5
-      start_period: 5s
+      test: ["CMD-SHELL", "mosquitto_sub -h 127.0.0.1 -u greentwin_admin -P \"$$GREENTWIN_MQTT_PASSWORD_GREENTWIN_ADMIN\" -t '$$SYS/broker/uptime' -C 1 -W 20"]
+      <<: *health
 
   nodered:
-    build: ../nodered
+    build:
+      context: ../nodered
+      network: ${GREENTWIN_BUILD_NETWORK:-default}
+      args:
+        NODE_BASE: ${GREENTWIN_NODE_BASE:-node:20-slim}
     image: greentwin-nodered:${GREENTWIN_VERSION:-latest}
     restart: unless-stopped
     ports:
@@ -52,13 +82,11 @@ services:
       <<: *bus
       GREENTWIN_NODERED_MQTT_PASSWORD: ${GREENTWIN_MQTT_PASSWORD_NODERED:?Variable not set}
       NODERED_ADMIN_HASH: ${NODERED_ADMIN_HASH:-}
+      HEALTH_PORT: "1880"
+      HEALTH_PATH: /ui/
     volumes:
       - nodered-data:/data
-    healthcheck:
-      test: ["CMD", "node", "-e", "require('http').get('http://127.0.0.1:1880/ui/', r => process.exit(r.statusCode === 200 ? 0 : 1)).on('error', () => process.exit(1))"]
-      interval: 15s
-      timeout: 5s
-      retries: 5
+    healthcheck: *http-health
 
   glove_ingest:
     <<: *service
@@ -77,12 +105,7 @@ services:
     volumes:
       # A recording in the format of the data set (a take, a person's folder or a data dir).
       - ${GREENTWIN_RECORDING:-../tests/fixtures/asl_small/001}:/data/recording:ro
-    healthcheck: &metrics-health
-      test: ["CMD", "python", "-c", "import os, urllib.request; urllib.request.urlopen('http://127.0.0.1:' + os.environ['HEALTH_PORT'] + os.environ.get('HEALTH_PATH', '/metrics'), timeout=3)"]
-      interval: 15s
-      timeout: 5s
-      retries: 5
-      start_period: 20s
+    healthcheck: *http-health
 
   predictor:
     <<: *service
@@ -94,7 +117,7 @@ services:
       GREENTWIN_PREDICTOR_METRICS_PORT: "9102"
       GREENTWIN_PREDICTOR_METRICS_HOST: 0.0.0.0
       HEALTH_PORT: "9102"
-    healthcheck: *metrics-health
+    healthcheck: *http-health
 
   arm_commander:
     <<: *service
@@ -110,7 +133,7 @@ services:
       GREENTWIN_ARM_METRICS_PORT: "9103"
       GREENTWIN_ARM_METRICS_HOST: 0.0.0.0
       HEALTH_PORT: "9103"
-    healthcheck: *metrics-health
+    healthcheck: *http-health
 
   twin_state:
     <<: *service
@@ -131,7 +154,7 @@ services:
       HEALTH_PATH: /healthz
     volumes:
       - twin-data:/var/lib/greentwin
-    healthcheck: *metrics-health
+    healthcheck: *http-health
 
   latency_probe:
     <<: *service
@@ -145,7 +168,7 @@ services:
       GREENTWIN_PROBE_METRICS_PORT: "9105"
       GREENTWIN_PROBE_METRICS_HOST: 0.0.0.0
       HEALTH_PORT: "9105"
-    healthcheck: *metrics-health
+    healthcheck: *http-health
 
 volumes:
   broker-data:

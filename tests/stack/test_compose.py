@@ -1,10 +1,15 @@
-"""The compose files validate, and run exactly what `greentwin up` runs."""
+"""The compose files validate, and run exactly what `greentwin up` runs.
+
+These are static checks; scripts/compose-smoke.sh (run by .ci/run) builds the images and
+starts the stacks for real.
+"""
 
 from __future__ import annotations
 
 import importlib
 import inspect
 import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -14,10 +19,16 @@ import pytest
 import yaml
 
 from services.stack.plan import SERVICES, StackConfig, plan
-from shared.broker import REPO_ROOT, SERVICE_USERS
 from shared.settings import ServiceSettings
 
+REPO_ROOT = Path(__file__).resolve().parents[2]
 FILES = ["docker-compose.yml", "docker-compose.cloud.yml", "docker-compose.edge.yml"]
+# The broker's users, as mosquitto/make-passwd.sh reads them: the ACL file's `user` lines.
+SERVICE_USERS = [
+    line.split()[1]
+    for line in (REPO_ROOT / "mosquitto" / "acl").read_text().splitlines()
+    if line.startswith("user ")
+]
 
 
 def secrets_env() -> dict[str, str]:
@@ -110,3 +121,51 @@ def test_cloud_split_keeps_the_hardware_at_the_edge() -> None:
         assert service["environment"]["GREENTWIN_MQTT_TLS"] == "true"
         assert service["environment"]["GREENTWIN_MQTT_PORT"] == "8883"
     assert any("8883" in str(p) for p in cloud["broker"]["ports"])
+
+
+def test_healthchecks_are_cheap_and_patient() -> None:
+    """On a loaded 2-core host a 5 s timeout failed every check, and a Python start alone
+    took 4.6 s: no interpreter in a check, and 30 s before a check counts as failed."""
+    for file in FILES:
+        for name, service in services_of(file).items():
+            check = service["healthcheck"]
+            assert check["timeout"] in ("30s", "30.0s"), (file, name, check["timeout"])
+            assert "python" not in " ".join(check["test"]), (file, name)
+            assert check["interval"] == "5s", (file, name)
+
+
+def test_dockerfiles_take_their_bases_as_build_arguments() -> None:
+    """Official images by default; scripts/docker-bases.sh passes local stand-ins."""
+    for dockerfile, args in (
+        ("Dockerfile", {"PYTHON_BASE": "python:3.11-slim", "NODE_BASE": "node:20-slim"}),
+        ("mosquitto/Dockerfile", {"MOSQUITTO_BASE": "eclipse-mosquitto:2.0.18"}),
+        ("nodered/Dockerfile", {"NODE_BASE": "node:20-slim"}),
+    ):
+        text = (REPO_ROOT / dockerfile).read_text()
+        for arg, default in args.items():
+            assert f"ARG {arg}={default}" in text, dockerfile
+            assert re.search(rf"^FROM \$\{{{arg}\}}", text, re.M), dockerfile
+
+
+def test_volumes_are_created_owned_by_the_service_user() -> None:
+    """A new named volume copies the ownership of the image's directory: the twin (uid 10001)
+    and Node-RED (user node) crash-looped on root-owned volumes."""
+    assert "chown greentwin:greentwin /var/lib/greentwin" in (REPO_ROOT / "Dockerfile").read_text()
+    assert "chown node:node /data" in (REPO_ROOT / "nodered" / "Dockerfile").read_text()
+    edge = services_of("docker-compose.yml")
+    assert "twin-data:/var/lib/greentwin" in str(edge["twin_state"]["volumes"])
+    assert "nodered-data:/data" in str(edge["nodered"]["volumes"])
+
+
+def test_the_readme_deploy_commands_are_the_smoke_runs() -> None:
+    readme = (REPO_ROOT / "README.md").read_text()
+    smoke = (REPO_ROOT / "scripts" / "compose-smoke.sh").read_text()
+    for command in (
+        "docker compose build",
+        "docker compose up -d",
+        "docker compose -f docker-compose.cloud.yml up -d",
+        "GREENTWIN_CLOUD_BROKER=<vm> docker compose -f docker-compose.edge.yml up -d",
+    ):
+        assert f"`{command}`" in readme, command
+        assert command.replace("<vm>", "cloud-broker") in smoke, command
+    assert "scripts/compose-smoke.sh" in (REPO_ROOT / ".ci" / "run").read_text()

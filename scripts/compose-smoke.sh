@@ -1,0 +1,459 @@
+#!/usr/bin/env bash
+# The Docker deployment, for real: builds the images and runs the README's deploy commands.
+#   1. edge: `docker compose up -d` with generated secrets; every service healthy; a real
+#      recording replayed; the twin's state moves (REST); a mode switch (admin token, If-Match);
+#      /metrics; the Node-RED dashboard; `down -v`.
+#   2. cloud: `docker compose -f docker-compose.cloud.yml up -d` with a CA and a broker
+#      certificate made here; the edge half (docker-compose.edge.yml) over TLS, then an edge
+#      broker bridged over TLS; glove samples from the edge reach the cloud twin; `down -v`.
+# Starts a private dockerd when no engine answers, builds local base images when the official
+# ones cannot be pulled (scripts/docker-bases.sh). Images stay in the engine between runs.
+# Every wait is bounded; a failure names the service and shows its container's last log lines.
+#
+#   GREENTWIN_SMOKE_DIR      engine state and caches (default /var/lib/greentwin-smoke)
+#   GREENTWIN_SMOKE_KEEP_ENGINE=1  leave a dockerd started here running (faster reruns)
+#   GREENTWIN_SMOKE_ONLY=edge|cloud  run one half
+set -euo pipefail
+root=$(cd "$(dirname "$0")/.." && pwd)
+cd "$root"
+state=${GREENTWIN_SMOKE_DIR:-/var/lib/greentwin-smoke}
+only=${GREENTWIN_SMOKE_ONLY:-}
+work=$(mktemp -d /tmp/greentwin-smoke.XXXXXX)
+started_engine=0
+wheel_server=
+uplink_made=0
+declare -A projects=()  # project → its compose -f arguments, for `down -v` at exit
+t_start=$SECONDS
+
+log() { echo "compose-smoke: $*" >&2; }
+
+# Pids and projects this run started, undone whatever happens.
+cleanup() {
+  local p
+  for p in "${!projects[@]}"; do
+    # shellcheck disable=SC2086  # the -f arguments, split as stored
+    compose_in "$p" ${projects[$p]} down -v --remove-orphans >/dev/null 2>&1 || true
+  done
+  [ "$uplink_made" = 1 ] && docker network rm greentwin-smoke-uplink >/dev/null 2>&1 || true
+  [ -n "$wheel_server" ] && kill "$wheel_server" 2>/dev/null || true
+  if [ "$started_engine" = 1 ] && [ "${GREENTWIN_SMOKE_KEEP_ENGINE:-0}" != 1 ]; then
+    kill "$(cat "$state/dockerd.pid")" 2>/dev/null || true
+  fi
+  rm -rf "$work"
+}
+trap cleanup EXIT
+
+# ---------------------------------------------------------------- the engine and the tools
+
+# Debian's packages for what is missing (root only): the engine, Compose v1, debootstrap.
+install_tools() {
+  local need=()
+  command -v dockerd >/dev/null || need+=(docker.io)
+  command -v docker >/dev/null || need+=(docker.io)
+  docker compose version >/dev/null 2>&1 || command -v docker-compose >/dev/null \
+    || need+=(docker-compose)
+  command -v debootstrap >/dev/null || need+=(debootstrap)
+  [ ${#need[@]} -eq 0 ] && return 0
+  [ "$(id -u)" = 0 ] || { log "missing ${need[*]} and not root to install them"; exit 1; }
+  log "installing ${need[*]} (Debian packages)"
+  apt-get update -q >"$work/apt.log" 2>&1 \
+    && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${need[@]}" \
+      >>"$work/apt.log" 2>&1 \
+    || { tail -n 20 "$work/apt.log" >&2; log "apt-get install ${need[*]} failed"; exit 1; }
+}
+
+engine_answers() { timeout 20 docker info >/dev/null 2>&1; }
+
+# Our own dockerd: own socket and data root (the image cache), no iptables and no default
+# bridge (a sandbox may allow neither); builds and tests use host or compose networks.
+start_engine() {
+  mkdir -p "$state/docker" /run/greentwin-smoke
+  export DOCKER_HOST="unix://$state/docker.sock"
+  engine_answers && return 0
+  command -v dockerd >/dev/null || { log "no container engine answers and dockerd is not installed"; exit 1; }
+  log "starting a private dockerd ($DOCKER_HOST, data root $state/docker)"
+  dockerd --host "$DOCKER_HOST" --data-root "$state/docker" --exec-root /run/greentwin-smoke \
+    --pidfile "$state/dockerd.pid" --iptables=false --ip6tables=false --bridge=none \
+    >"$state/dockerd.log" 2>&1 &
+  started_engine=1
+  local deadline=$((SECONDS + 60))
+  until engine_answers; do
+    if [ $SECONDS -ge $deadline ] || ! kill -0 $! 2>/dev/null; then
+      tail -n 20 "$state/dockerd.log" >&2
+      log "dockerd did not answer within 60 s (log: $state/dockerd.log)"
+      exit 1
+    fi
+    sleep 1
+  done
+}
+
+ensure_engine() {
+  if engine_answers; then
+    log "using the engine at ${DOCKER_HOST:-the default socket}"
+  else
+    install_tools
+    start_engine
+  fi
+  if docker compose version >/dev/null 2>&1; then
+    compose=(docker compose)
+  else
+    install_tools
+    compose=(docker-compose)
+  fi
+  log "compose: ${compose[*]} ($("${compose[@]}" version --short 2>/dev/null || echo '?'))"
+}
+
+# ---------------------------------------------------------------- images
+
+# torch's CPU wheel as the host's pip finds it (a local file here, or PyTorch's CPU index),
+# served on loopback to the builds, which use the host network. When the host has none, the
+# Dockerfile's default (PyTorch's CPU index) is left in place.
+serve_torch_wheel() {
+  [ -n "${GREENTWIN_PIP_FIND_LINKS:-}" ] && return 0
+  mkdir -p "$state/wheels"
+  if ! ls "$state"/wheels/torch-2.13.0+cpu-*.whl >/dev/null 2>&1; then
+    python3 -m pip download -q 'torch==2.13.0+cpu' --no-deps -d "$state/wheels" \
+      >"$work/pip.log" 2>&1 || { log "no local torch CPU wheel; the image uses PyTorch's CPU index"; return 0; }
+  fi
+  local port
+  port=$(free_port)
+  python3 -m http.server --bind 127.0.0.1 "$port" --directory "$state/wheels" \
+    >"$work/wheels.log" 2>&1 &
+  wheel_server=$!
+  export GREENTWIN_PIP_FIND_LINKS="http://127.0.0.1:$port/" GREENTWIN_PIP_EXTRA_INDEX_URL=
+}
+
+build_images() {
+  local t0=$SECONDS line
+  while IFS= read -r line; do
+    export "GREENTWIN_${line}"
+  done < <(bash scripts/docker-bases.sh)
+  log "bases ready in $((SECONDS - t0)) s: $GREENTWIN_PYTHON_BASE, $GREENTWIN_MOSQUITTO_BASE, $GREENTWIN_NODE_BASE"
+  export GREENTWIN_BUILD_NETWORK=host
+  serve_torch_wheel
+  t0=$SECONDS
+  # One build per image: the five services share greentwin:latest.
+  compose_in greentwin-smoke-build build broker nodered twin_state >"$work/build.log" 2>&1 \
+    || { grep -v -E 'EBADENGINE|DEPRECATED|buildx' "$work/build.log" | tail -n 40 >&2
+         log "building the images failed (see above)"; exit 1; }
+  log "images built in $((SECONDS - t0)) s"
+}
+
+# ---------------------------------------------------------------- compose helpers
+
+free_port() {
+  python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'
+}
+
+secret() { python3 -c 'import secrets; print(secrets.token_urlsafe(18))'; }
+
+# compose_in PROJECT ARGS…: compose with COMPOSE_PROJECT_NAME set, so runs never collide
+# with a user's stack on the same engine.
+compose_in() {
+  local project=$1
+  shift
+  COMPOSE_PROJECT_NAME=$project "${compose[@]}" "$@"
+}
+
+# The secrets a user puts in .env, generated, exported (the environment wins over any .env).
+export_secrets() {
+  local user
+  for user in $(awk '$1 == "user" { print $2 }' mosquitto/acl); do
+    export "GREENTWIN_MQTT_PASSWORD_${user^^}=$(secret)"
+  done
+  viewer_token=$(secret) operator_token=$(secret) admin_token=$(secret)
+  export GREENTWIN_TWIN_TOKENS="{\"$viewer_token\": \"viewer\", \"$operator_token\": \"operator\", \"$admin_token\": \"admin\"}"
+  export GREENTWIN_RECORDING="$root/tests/fixtures/asl_small/001"
+  export GREENTWIN_SITE=gh1 GREENTWIN_GLOVE_SOURCE=replay
+}
+
+# Host ports for what the stacks publish: free ones, as the host may run its own broker.
+export_ports() {
+  export GREENTWIN_MQTT_PUBLISH_PORT GREENTWIN_MQTT_TLS_PUBLISH_PORT GREENTWIN_NODERED_PUBLISH_PORT \
+    GREENTWIN_TWIN_PUBLISH_PORT GREENTWIN_PROBE_PUBLISH_PORT
+  GREENTWIN_MQTT_PUBLISH_PORT=$(free_port)
+  GREENTWIN_MQTT_TLS_PUBLISH_PORT=$(free_port)
+  GREENTWIN_NODERED_PUBLISH_PORT=$(free_port)
+  GREENTWIN_TWIN_PUBLISH_PORT=$(free_port)
+  GREENTWIN_PROBE_PUBLISH_PORT=$(free_port)
+}
+
+# fail_service PROJECT SERVICE WHY: the message, the service's last log lines, exit.
+fail_service() {
+  local project=$1 service=$2 why=$3
+  log "FAILED: $service ($project): $why"
+  echo "---- last log lines of $service ----" >&2
+  # shellcheck disable=SC2046
+  compose_in "$project" $(files "$project") logs --no-color --tail 40 "$service" >&2 2>&1 || true
+  echo "---- containers ----" >&2
+  # shellcheck disable=SC2046
+  compose_in "$project" $(files "$project") ps >&2 2>&1 || true
+  exit 1
+}
+
+# files PROJECT: the -f arguments the project was started with.
+files() { echo "${projects[$1]}"; }
+
+# up PROJECT "-f A -f B" [SERVICE…]: `up -d`, registered for `down -v` at exit.
+up() {
+  local project=$1 fs=$2
+  shift 2
+  projects[$project]=$fs
+  # shellcheck disable=SC2086
+  compose_in "$project" $fs up -d "$@" >"$work/up-$project.log" 2>&1 \
+    || { tail -n 30 "$work/up-$project.log" >&2; log "FAILED: up of $project"; exit 1; }
+}
+
+down() {
+  local project=$1
+  # shellcheck disable=SC2086
+  compose_in "$project" $(files "$project") down -v --remove-orphans >/dev/null 2>&1 \
+    || log "warning: down -v of $project failed"
+  unset "projects[$project]"
+}
+
+# wait_healthy PROJECT TIMEOUT: every container healthy; a crash loop, an unhealthy verdict
+# or the deadline fails with the service's logs.
+wait_healthy() {
+  local project=$1 timeout=$2
+  local deadline=$((SECONDS + timeout)) ids id name status health restarts waiting
+  while :; do
+    # shellcheck disable=SC2046
+    mapfile -t ids < <(compose_in "$project" $(files "$project") ps -q)
+    [ ${#ids[@]} -gt 0 ] || fail_service "$project" "(none)" "no containers"
+    waiting=
+    for id in "${ids[@]}"; do
+      read -r name status health restarts < <(docker inspect -f \
+        '{{index .Config.Labels "com.docker.compose.service"}} {{.State.Status}} {{if .State.Health}}{{.State.Health.Status}}{{else}}none{{end}} {{.RestartCount}}' "$id")
+      [ "$restarts" -gt 0 ] && fail_service "$project" "$name" "restarted $restarts times (crash loop)"
+      case "$status/$health" in
+        running/healthy) ;;
+        running/unhealthy) fail_service "$project" "$name" "healthcheck failed" ;;
+        exited/* | dead/*) fail_service "$project" "$name" "container $status" ;;
+        *) waiting+=" $name" ;;
+      esac
+    done
+    [ -z "$waiting" ] && break
+    if [ $SECONDS -ge $deadline ]; then
+      fail_service "$project" "${waiting# }" "not healthy within $timeout s (waiting for:$waiting)"
+    fi
+    sleep 1
+  done
+}
+
+# ---------------------------------------------------------------- HTTP checks
+
+# http METHOD URL [TOKEN] [extra curl args…]: body on stdout; headers in $work/headers.
+http() {
+  local method=$1 url=$2 token=${3:-}
+  shift 3 || shift $#
+  local auth=()
+  [ -n "$token" ] && auth=(-H "Authorization: Bearer $token")
+  curl -sS --max-time 20 -X "$method" -D "$work/headers" -o "$work/body" \
+    -w '%{http_code}' "${auth[@]}" "$@" "$url" >"$work/code" 2>"$work/curl.err" || true
+  cat "$work/body" 2>/dev/null || true
+}
+
+http_code() { cat "$work/code"; }
+
+# json EXPR < body: one value out of a JSON document (the host's python3, no jq needed).
+json() {
+  python3 -c "import json, sys
+try:
+    d = json.load(sys.stdin); print($1)
+except Exception as e:
+    print('<not the JSON wanted:', type(e).__name__, e, '>')"
+}
+
+# expect_code PROJECT SERVICE WANT WHAT
+expect_code() {
+  local code
+  code=$(http_code)
+  [ "$code" = "$3" ] || fail_service "$1" "$2" "$4: HTTP $code, wanted $3: $(head -c 300 "$work/body" 2>/dev/null)"
+}
+
+# The gloves in the twin's state and the sequence number of each one's last real sample.
+hands_of() {
+  http GET "$1/api/v1/state" "$viewer_token" | json '[(h["glove"], h.get("real_seq")) for h in d["hands"]]'
+}
+
+# twin_moves PROJECT BASE TIMEOUT: a hand's last real sample in the twin's state changes,
+# i.e. glove samples reach the twin. Bounded.
+twin_moves() {
+  local project=$1 base=$2 timeout=$3 first now deadline
+  deadline=$((SECONDS + timeout))
+  first=$(hands_of "$base")
+  expect_code "$project" twin_state 200 "GET /api/v1/state"
+  while :; do
+    sleep 1
+    now=$(hands_of "$base")
+    if [ "$now" != "$first" ] && [[ "$now" == "[("* ]] && [[ "$now" != *"None)"* ]]; then
+      return 0
+    fi
+    [ $SECONDS -ge $deadline ] && fail_service "$project" glove_ingest \
+      "the twin's hands did not move within $timeout s (state: $(head -c 200 <<<"$now"))"
+  done
+}
+
+# switch_mode PROJECT BASE: PUT /api/v1/mode as admin with the mode's version in If-Match;
+# a viewer is refused (403), a stale version too (412).
+switch_mode() {
+  local project=$1 base=$2 etag mode target now
+  mode=$(http GET "$base/api/v1/mode" "$viewer_token" | json 'd["mode"]')
+  expect_code "$project" twin_state 200 "GET /api/v1/mode"
+  etag=$(awk 'tolower($1) == "etag:" { print $2 }' "$work/headers" | tr -d '\r')
+  [ -n "$etag" ] || fail_service "$project" twin_state "GET /api/v1/mode has no ETag"
+  target=Digital2Digital
+  [ "$mode" = Digital2Digital ] && target=Real2Digital
+  http PUT "$base/api/v1/mode" "$viewer_token" -H "If-Match: $etag" \
+    -H 'Content-Type: application/json' -d "{\"mode\": \"$target\"}" >/dev/null
+  expect_code "$project" twin_state 403 "PUT /api/v1/mode as viewer"
+  http PUT "$base/api/v1/mode" "$admin_token" -H "If-Match: $etag" \
+    -H 'Content-Type: application/json' -d "{\"mode\": \"$target\"}" >/dev/null
+  expect_code "$project" twin_state 200 "PUT /api/v1/mode as admin (If-Match $etag)"
+  http PUT "$base/api/v1/mode" "$admin_token" -H "If-Match: $etag" \
+    -H 'Content-Type: application/json' -d "{\"mode\": \"$mode\"}" >/dev/null
+  expect_code "$project" twin_state 412 "PUT /api/v1/mode with a stale If-Match"
+  now=$(http GET "$base/api/v1/mode" "$viewer_token" | json 'd["mode"]')
+  [ "$now" = "$target" ] || fail_service "$project" twin_state "mode is $now after switching to $target"
+  log "mode switched $mode → $target (If-Match $etag); viewer 403, stale 412"
+}
+
+# check_metrics PROJECT SERVICE URL METRIC
+check_metrics() {
+  http GET "$3" "" >/dev/null
+  expect_code "$1" "$2" 200 "GET /metrics"
+  grep -q "^$4" "$work/body" || fail_service "$1" "$2" "/metrics has no $4"
+}
+
+# ---------------------------------------------------------------- 1. edge
+
+smoke_edge() {
+  local project=greentwin-smoke-edge twin probe red
+  export_ports
+  log "edge: docker compose up -d"
+  local t0=$SECONDS
+  up "$project" ""
+  wait_healthy "$project" 300
+  log "edge: all $(compose_in "$project" ps -q | wc -l) services healthy $((SECONDS - t0)) s after up"
+  echo "edge_healthy_s=$((SECONDS - t0))" >>"$work/times"
+
+  twin="http://127.0.0.1:$GREENTWIN_TWIN_PUBLISH_PORT"
+  probe="http://127.0.0.1:$GREENTWIN_PROBE_PUBLISH_PORT"
+  red="http://127.0.0.1:$GREENTWIN_NODERED_PUBLISH_PORT"
+  http GET "$twin/healthz" "" >/dev/null
+  expect_code "$project" twin_state 200 "GET /healthz"
+  twin_moves "$project" "$twin" 60
+  log "edge: the twin's hands move (recording replayed through glove_ingest)"
+  switch_mode "$project" "$twin"
+  http GET "$twin/" "" >/dev/null
+  expect_code "$project" twin_state 200 "GET / (the 3D page)"
+  http GET "$twin/vendor/three/three.module.js" "" >/dev/null
+  expect_code "$project" twin_state 200 "GET /vendor/three/three.module.js (three.js in the image)"
+  check_metrics "$project" latency_probe "$probe/metrics" greentwin_
+  log "edge: latency_probe /metrics served"
+  http GET "$red/ui/" "" >/dev/null
+  expect_code "$project" nodered 200 "GET /ui/ (dashboard)"
+  grep -q -i 'dashboard' "$work/body" || fail_service "$project" nodered "/ui/ is not the dashboard"
+  log "edge: Node-RED dashboard served"
+  down "$project"
+  log "edge: passed (down -v)"
+}
+
+# ---------------------------------------------------------------- 2. cloud
+
+# A CA and a broker certificate for the name the edge dials (cloud-broker).
+make_certs() {
+  local dir=$work/certs
+  mkdir -p "$dir"
+  openssl req -x509 -newkey rsa:2048 -nodes -days 2 -subj /CN=greentwin-smoke-ca \
+    -keyout "$dir/ca.key" -out "$dir/ca.crt" 2>/dev/null
+  openssl req -newkey rsa:2048 -nodes -subj /CN=cloud-broker \
+    -keyout "$dir/server.key" -out "$dir/server.csr" 2>/dev/null
+  printf 'subjectAltName=DNS:cloud-broker,DNS:localhost\n' >"$dir/san.ext"
+  openssl x509 -req -in "$dir/server.csr" -CA "$dir/ca.crt" -CAkey "$dir/ca.key" \
+    -CAcreateserial -days 2 -extfile "$dir/san.ext" -out "$dir/server.crt" 2>/dev/null
+  # Read by the broker's mosquitto user and the services' uid 10001 inside the containers.
+  chmod 755 "$dir"
+  chmod 644 "$dir"/*.crt "$dir/server.key"
+  export GREENTWIN_CERTS_DIR=$dir
+}
+
+# The broker's TLS listener completes a handshake against our CA and name.
+check_tls() {
+  local project=$1
+  timeout 20 openssl s_client -connect "127.0.0.1:$GREENTWIN_MQTT_TLS_PUBLISH_PORT" \
+    -servername cloud-broker -verify_hostname cloud-broker -CAfile "$work/certs/ca.crt" \
+    -verify_return_error </dev/null >"$work/tls.log" 2>&1 \
+    || { tail -n 5 "$work/tls.log" >&2; fail_service "$project" broker "TLS handshake on 8883 failed"; }
+  log "cloud: broker's 8883 speaks TLS with the generated certificate ($(grep -m1 -o 'Protocol *: *TLS[^ ]*' "$work/tls.log" || grep -m1 -o 'TLSv1[.0-9]*' "$work/tls.log"))"
+}
+
+# The bridge lines of mosquitto/bridge.conf.in, filled in for TLS to the cloud broker.
+render_bridge() {
+  sed -e "s/@SITE@/$GREENTWIN_SITE/g" -e "s/@CLOUD_ADDRESS@/cloud-broker:8883/" \
+    -e "s/@BRIDGE_PASSWORD@/$GREENTWIN_MQTT_PASSWORD_BRIDGE/" \
+    -e 's|@TLS@|bridge_cafile /mosquitto/certs/ca.crt\nbridge_insecure false|' \
+    mosquitto/bridge.conf.in >"$work/bridge.conf"
+  chmod 644 "$work/bridge.conf"
+  export GREENTWIN_SMOKE_BRIDGE_CONF=$work/bridge.conf
+}
+
+# The network standing for the internet between the VM and the edge (compose/smoke/*.yml).
+make_uplink() {
+  export GREENTWIN_SMOKE_UPLINK=greentwin-smoke-uplink
+  docker network rm "$GREENTWIN_SMOKE_UPLINK" >/dev/null 2>&1 || true
+  docker network create "$GREENTWIN_SMOKE_UPLINK" >/dev/null
+  uplink_made=1
+}
+
+smoke_cloud() {
+  local cloud=greentwin-smoke-cloud half=greentwin-smoke-edgehalf bridged=greentwin-smoke-bridge
+  local twin t0
+  export_ports
+  make_certs
+  render_bridge
+  make_uplink
+  log "cloud: docker compose -f docker-compose.cloud.yml up -d"
+  t0=$SECONDS
+  up "$cloud" "-f docker-compose.cloud.yml -f compose/smoke/cloud-name.yml"
+  wait_healthy "$cloud" 300
+  log "cloud: all services healthy $((SECONDS - t0)) s after up"
+  check_tls "$cloud"
+  twin="http://127.0.0.1:$GREENTWIN_TWIN_PUBLISH_PORT"
+  export GREENTWIN_CLOUD_BROKER=cloud-broker
+
+  log "cloud: GREENTWIN_CLOUD_BROKER=cloud-broker docker compose -f docker-compose.edge.yml up -d"
+  t0=$SECONDS
+  up "$half" "-f docker-compose.edge.yml -f compose/smoke/edge-half-joins-cloud.yml"
+  wait_healthy "$half" 300
+  log "cloud: edge half healthy $((SECONDS - t0)) s after up (TLS to cloud-broker:8883)"
+  twin_moves "$half" "$twin" 60
+  log "cloud: samples flow edge glove_ingest → (TLS) → cloud twin"
+  down "$half"
+
+  log "cloud: edge broker bridged to the cloud broker over TLS"
+  t0=$SECONDS
+  up "$bridged" "-f docker-compose.yml -f compose/smoke/edge-broker-bridged.yml" broker glove_ingest
+  wait_healthy "$bridged" 300
+  # shellcheck disable=SC2046
+  compose_in "$cloud" $(files "$cloud") logs --no-color broker 2>&1 | grep -q "as bridge-$GREENTWIN_SITE" \
+    || fail_service "$cloud" broker "the edge broker's bridge (bridge-$GREENTWIN_SITE) never connected"
+  twin_moves "$bridged" "$twin" 60
+  log "cloud: samples flow edge glove_ingest → edge broker → (TLS bridge) → cloud twin"
+  down "$bridged"
+  down "$cloud"
+  log "cloud: passed (down -v)"
+}
+
+main() {
+  ensure_engine
+  export_secrets  # compose refuses even to build with a secret unset
+  build_images
+  : >"$work/times"
+  [ "$only" = cloud ] || smoke_edge
+  [ "$only" = edge ] || smoke_cloud
+  log "passed in $((SECONDS - t_start)) s"
+}
+
+main "$@"
