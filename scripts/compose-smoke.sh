@@ -27,6 +27,18 @@ t_start=$SECONDS
 
 log() { echo "compose-smoke: $*" >&2; }
 
+# A check that passed; the count ends the run as "N passed, N failed" (CI reads that line).
+passed=0
+ok() {
+  passed=$((passed + 1))
+  log "ok: $*"
+}
+
+failed() {
+  log "FAILED: $*"
+  echo "compose-smoke: $passed passed, 1 failed" >&2
+}
+
 # Pids and projects this run started, undone whatever happens.
 cleanup() {
   local p
@@ -34,8 +46,8 @@ cleanup() {
     # shellcheck disable=SC2086  # the -f arguments, split as stored
     compose_in "$p" ${projects[$p]} down -v --remove-orphans >/dev/null 2>&1 || true
   done
-  [ "$uplink_made" = 1 ] && docker network rm greentwin-smoke-uplink >/dev/null 2>&1 || true
-  [ -n "$wheel_server" ] && kill "$wheel_server" 2>/dev/null || true
+  if [ "$uplink_made" = 1 ]; then docker network rm greentwin-smoke-uplink >/dev/null 2>&1 || true; fi
+  if [ -n "$wheel_server" ]; then kill "$wheel_server" 2>/dev/null || true; fi
   if [ "$started_engine" = 1 ] && [ "${GREENTWIN_SMOKE_KEEP_ENGINE:-0}" != 1 ]; then
     kill "$(cat "$state/dockerd.pid")" 2>/dev/null || true
   fi
@@ -54,12 +66,14 @@ install_tools() {
     || need+=(docker-compose)
   command -v debootstrap >/dev/null || need+=(debootstrap)
   [ ${#need[@]} -eq 0 ] && return 0
-  [ "$(id -u)" = 0 ] || { log "missing ${need[*]} and not root to install them"; exit 1; }
+  [ "$(id -u)" = 0 ] || { failed "missing ${need[*]} and not root to install them"; exit 1; }
   log "installing ${need[*]} (Debian packages)"
-  apt-get update -q >"$work/apt.log" 2>&1 \
-    && DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${need[@]}" \
-      >>"$work/apt.log" 2>&1 \
-    || { tail -n 20 "$work/apt.log" >&2; log "apt-get install ${need[*]} failed"; exit 1; }
+  if ! { apt-get update -q && DEBIAN_FRONTEND=noninteractive \
+    apt-get install -y -q --no-install-recommends "${need[@]}"; } >"$work/apt.log" 2>&1; then
+    tail -n 20 "$work/apt.log" >&2
+    failed "apt-get install ${need[*]}"
+    exit 1
+  fi
 }
 
 engine_answers() { timeout 20 docker info >/dev/null 2>&1; }
@@ -70,7 +84,7 @@ start_engine() {
   mkdir -p "$state/docker" /run/greentwin-smoke
   export DOCKER_HOST="unix://$state/docker.sock"
   engine_answers && return 0
-  command -v dockerd >/dev/null || { log "no container engine answers and dockerd is not installed"; exit 1; }
+  command -v dockerd >/dev/null || { failed "no container engine answers and dockerd is not installed"; exit 1; }
   log "starting a private dockerd ($DOCKER_HOST, data root $state/docker)"
   dockerd --host "$DOCKER_HOST" --data-root "$state/docker" --exec-root /run/greentwin-smoke \
     --pidfile "$state/dockerd.pid" --iptables=false --ip6tables=false --bridge=none \
@@ -80,7 +94,7 @@ start_engine() {
   until engine_answers; do
     if [ $SECONDS -ge $deadline ] || ! kill -0 $! 2>/dev/null; then
       tail -n 20 "$state/dockerd.log" >&2
-      log "dockerd did not answer within 60 s (log: $state/dockerd.log)"
+      failed "dockerd did not answer within 60 s (log: $state/dockerd.log)"
       exit 1
     fi
     sleep 1
@@ -93,6 +107,7 @@ ensure_engine() {
   else
     install_tools
     start_engine
+    log "using the private engine at $DOCKER_HOST"
   fi
   if docker compose version >/dev/null 2>&1; then
     compose=(docker compose)
@@ -115,8 +130,9 @@ serve_torch_wheel() {
     python3 -m pip download -q 'torch==2.13.0+cpu' --no-deps -d "$state/wheels" \
       >"$work/pip.log" 2>&1 || { log "no local torch CPU wheel; the image uses PyTorch's CPU index"; return 0; }
   fi
-  local port
-  port=$(free_port)
+  # A fixed port where it is free: the URL is a build argument, part of the layer cache key.
+  local port=${GREENTWIN_SMOKE_WHEEL_PORT:-38233}
+  port_free "$port" || port=$(free_port)
   python3 -m http.server --bind 127.0.0.1 "$port" --directory "$state/wheels" \
     >"$work/wheels.log" 2>&1 &
   wheel_server=$!
@@ -124,25 +140,30 @@ serve_torch_wheel() {
 }
 
 build_images() {
-  local t0=$SECONDS line
-  while IFS= read -r line; do
-    export "GREENTWIN_${line}"
-  done < <(bash scripts/docker-bases.sh)
-  log "bases ready in $((SECONDS - t0)) s: $GREENTWIN_PYTHON_BASE, $GREENTWIN_MOSQUITTO_BASE, $GREENTWIN_NODE_BASE"
+  local t0=$SECONDS bases line
+  bases=$(bash scripts/docker-bases.sh) || { failed "base images (scripts/docker-bases.sh)"; exit 1; }
+  for line in $bases; do
+    export "${line?}"  # GREENTWIN_<NAME>_BASE=image
+  done
+  ok "bases ready in $((SECONDS - t0)) s: $GREENTWIN_PYTHON_BASE, $GREENTWIN_MOSQUITTO_BASE, $GREENTWIN_NODE_BASE"
   export GREENTWIN_BUILD_NETWORK=host
   serve_torch_wheel
   t0=$SECONDS
-  # One build per image: the five services share greentwin:latest.
-  compose_in greentwin-smoke-build build broker nodered twin_state >"$work/build.log" 2>&1 \
+  log "docker compose build"
+  compose_in greentwin-smoke-edge build >"$work/build.log" 2>&1 \
     || { grep -v -E 'EBADENGINE|DEPRECATED|buildx' "$work/build.log" | tail -n 40 >&2
-         log "building the images failed (see above)"; exit 1; }
-  log "images built in $((SECONDS - t0)) s"
+         failed "docker compose build (the failing image's output above)"; exit 1; }
+  ok "images built in $((SECONDS - t0)) s"
 }
 
 # ---------------------------------------------------------------- compose helpers
 
 free_port() {
   python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])'
+}
+
+port_free() {
+  python3 -c 'import socket, sys; s = socket.socket(); s.bind(("127.0.0.1", int(sys.argv[1])))' "$1" 2>/dev/null
 }
 
 secret() { python3 -c 'import secrets; print(secrets.token_urlsafe(18))'; }
@@ -178,13 +199,22 @@ export_ports() {
   GREENTWIN_PROBE_PUBLISH_PORT=$(free_port)
 }
 
-# fail_service PROJECT SERVICE WHY: the message, the service's last log lines, exit.
+# fail_service PROJECT SERVICE WHY: the message, the service's last log lines and its last
+# healthcheck output, exit.
 fail_service() {
   local project=$1 service=$2 why=$3
-  log "FAILED: $service ($project): $why"
+  failed "$service ($project): $why"
   echo "---- last log lines of $service ----" >&2
   # shellcheck disable=SC2046
   compose_in "$project" $(files "$project") logs --no-color --tail 40 "$service" >&2 2>&1 || true
+  local id
+  # shellcheck disable=SC2046
+  id=$(compose_in "$project" $(files "$project") ps -q "$service" 2>/dev/null || true)
+  if [ -n "$id" ]; then
+    echo "---- last healthcheck output of $service ----" >&2
+    docker inspect -f '{{if .State.Health}}{{range .State.Health.Log}}{{.Output}}{{end}}{{end}}' \
+      "$id" 2>/dev/null | tail -n 5 >&2 || true
+  fi
   echo "---- containers ----" >&2
   # shellcheck disable=SC2046
   compose_in "$project" $(files "$project") ps >&2 2>&1 || true
@@ -201,12 +231,29 @@ up() {
   projects[$project]=$fs
   # shellcheck disable=SC2086
   compose_in "$project" $fs up -d "$@" >"$work/up-$project.log" 2>&1 \
-    || { tail -n 30 "$work/up-$project.log" >&2; log "FAILED: up of $project"; exit 1; }
+    || { tail -n 30 "$work/up-$project.log" >&2; report_unwell "$project"; exit 1; }
+}
+
+# After a failed `up`: which containers are not healthy, with their last log lines.
+report_unwell() {
+  local project=$1 id name status health
+  failed "up of $project"
+  # shellcheck disable=SC2046
+  for id in $(compose_in "$project" $(files "$project") ps -q); do
+    read -r name status health < <(docker inspect -f \
+      '{{index .Config.Labels "com.docker.compose.service"}} {{.State.Status}} {{if .State.Health}}{{.State.Health.Status}}{{else}}none{{end}}' "$id")
+    [ "$status/$health" = running/healthy ] && continue
+    log "$name ($project) is $status/$health"
+    echo "---- last log lines of $name ----" >&2
+    docker logs --tail 40 "$id" >&2 2>&1 || true
+    [ "$health" = none ] || docker inspect -f '{{range .State.Health.Log}}{{.Output}}{{end}}' "$id" \
+      | tail -n 5 >&2
+  done
 }
 
 down() {
   local project=$1
-  # shellcheck disable=SC2086
+  # shellcheck disable=SC2046
   compose_in "$project" $(files "$project") down -v --remove-orphans >/dev/null 2>&1 \
     || log "warning: down -v of $project failed"
   unset "projects[$project]"
@@ -316,7 +363,7 @@ switch_mode() {
   expect_code "$project" twin_state 412 "PUT /api/v1/mode with a stale If-Match"
   now=$(http GET "$base/api/v1/mode" "$viewer_token" | json 'd["mode"]')
   [ "$now" = "$target" ] || fail_service "$project" twin_state "mode is $now after switching to $target"
-  log "mode switched $mode → $target (If-Match $etag); viewer 403, stale 412"
+  ok "mode switched $mode → $target (If-Match $etag); viewer 403, stale 412"
 }
 
 # check_metrics PROJECT SERVICE URL METRIC
@@ -335,8 +382,7 @@ smoke_edge() {
   local t0=$SECONDS
   up "$project" ""
   wait_healthy "$project" 300
-  log "edge: all $(compose_in "$project" ps -q | wc -l) services healthy $((SECONDS - t0)) s after up"
-  echo "edge_healthy_s=$((SECONDS - t0))" >>"$work/times"
+  ok "edge: all $(compose_in "$project" ps -q | wc -l) services healthy $((SECONDS - t0)) s after up"
 
   twin="http://127.0.0.1:$GREENTWIN_TWIN_PUBLISH_PORT"
   probe="http://127.0.0.1:$GREENTWIN_PROBE_PUBLISH_PORT"
@@ -344,20 +390,20 @@ smoke_edge() {
   http GET "$twin/healthz" "" >/dev/null
   expect_code "$project" twin_state 200 "GET /healthz"
   twin_moves "$project" "$twin" 60
-  log "edge: the twin's hands move (recording replayed through glove_ingest)"
+  ok "edge: the twin's hands move (recording replayed through glove_ingest)"
   switch_mode "$project" "$twin"
   http GET "$twin/" "" >/dev/null
   expect_code "$project" twin_state 200 "GET / (the 3D page)"
   http GET "$twin/vendor/three/three.module.js" "" >/dev/null
   expect_code "$project" twin_state 200 "GET /vendor/three/three.module.js (three.js in the image)"
   check_metrics "$project" latency_probe "$probe/metrics" greentwin_
-  log "edge: latency_probe /metrics served"
+  ok "edge: latency_probe /metrics served"
   http GET "$red/ui/" "" >/dev/null
   expect_code "$project" nodered 200 "GET /ui/ (dashboard)"
   grep -q -i 'dashboard' "$work/body" || fail_service "$project" nodered "/ui/ is not the dashboard"
-  log "edge: Node-RED dashboard served"
+  ok "edge: Node-RED dashboard served"
   down "$project"
-  log "edge: passed (down -v)"
+  ok "edge: passed (down -v)"
 }
 
 # ---------------------------------------------------------------- 2. cloud
@@ -386,14 +432,15 @@ check_tls() {
     -servername cloud-broker -verify_hostname cloud-broker -CAfile "$work/certs/ca.crt" \
     -verify_return_error </dev/null >"$work/tls.log" 2>&1 \
     || { tail -n 5 "$work/tls.log" >&2; fail_service "$project" broker "TLS handshake on 8883 failed"; }
-  log "cloud: broker's 8883 speaks TLS with the generated certificate ($(grep -m1 -o 'Protocol *: *TLS[^ ]*' "$work/tls.log" || grep -m1 -o 'TLSv1[.0-9]*' "$work/tls.log"))"
+  ok "cloud: broker's 8883 speaks TLS with the generated certificate ($(grep -m1 -o 'Protocol *: *TLS[^ ]*' "$work/tls.log" || grep -m1 -o 'TLSv1[.0-9]*' "$work/tls.log"))"
 }
 
-# The bridge lines of mosquitto/bridge.conf.in, filled in for TLS to the cloud broker.
+# mosquitto/bridge.conf.in filled in for TLS to the cloud broker (its comments name the
+# placeholders too: those lines are left alone).
 render_bridge() {
-  sed -e "s/@SITE@/$GREENTWIN_SITE/g" -e "s/@CLOUD_ADDRESS@/cloud-broker:8883/" \
-    -e "s/@BRIDGE_PASSWORD@/$GREENTWIN_MQTT_PASSWORD_BRIDGE/" \
-    -e 's|@TLS@|bridge_cafile /mosquitto/certs/ca.crt\nbridge_insecure false|' \
+  sed -e "/^#/!{ s/@SITE@/$GREENTWIN_SITE/g; s/@CLOUD_ADDRESS@/cloud-broker:8883/;" \
+    -e "s/@BRIDGE_PASSWORD@/$GREENTWIN_MQTT_PASSWORD_BRIDGE/;" \
+    -e 's|@TLS@|bridge_cafile /mosquitto/certs/ca.crt\nbridge_insecure false|; }' \
     mosquitto/bridge.conf.in >"$work/bridge.conf"
   chmod 644 "$work/bridge.conf"
   export GREENTWIN_SMOKE_BRIDGE_CONF=$work/bridge.conf
@@ -418,7 +465,7 @@ smoke_cloud() {
   t0=$SECONDS
   up "$cloud" "-f docker-compose.cloud.yml -f compose/smoke/cloud-name.yml"
   wait_healthy "$cloud" 300
-  log "cloud: all services healthy $((SECONDS - t0)) s after up"
+  ok "cloud: all services healthy $((SECONDS - t0)) s after up"
   check_tls "$cloud"
   twin="http://127.0.0.1:$GREENTWIN_TWIN_PUBLISH_PORT"
   export GREENTWIN_CLOUD_BROKER=cloud-broker
@@ -427,12 +474,13 @@ smoke_cloud() {
   t0=$SECONDS
   up "$half" "-f docker-compose.edge.yml -f compose/smoke/edge-half-joins-cloud.yml"
   wait_healthy "$half" 300
-  log "cloud: edge half healthy $((SECONDS - t0)) s after up (TLS to cloud-broker:8883)"
+  ok "cloud: edge half healthy $((SECONDS - t0)) s after up (TLS to cloud-broker:8883)"
   twin_moves "$half" "$twin" 60
-  log "cloud: samples flow edge glove_ingest → (TLS) → cloud twin"
+  ok "cloud: samples flow edge glove_ingest → (TLS) → cloud twin"
   down "$half"
 
   log "cloud: edge broker bridged to the cloud broker over TLS"
+  GREENTWIN_MQTT_PUBLISH_PORT=$(free_port)  # the edge broker's own, beside the cloud's
   t0=$SECONDS
   up "$bridged" "-f docker-compose.yml -f compose/smoke/edge-broker-bridged.yml" broker glove_ingest
   wait_healthy "$bridged" 300
@@ -440,20 +488,20 @@ smoke_cloud() {
   compose_in "$cloud" $(files "$cloud") logs --no-color broker 2>&1 | grep -q "as bridge-$GREENTWIN_SITE" \
     || fail_service "$cloud" broker "the edge broker's bridge (bridge-$GREENTWIN_SITE) never connected"
   twin_moves "$bridged" "$twin" 60
-  log "cloud: samples flow edge glove_ingest → edge broker → (TLS bridge) → cloud twin"
+  ok "cloud: samples flow edge glove_ingest → edge broker → (TLS bridge) → cloud twin"
   down "$bridged"
   down "$cloud"
-  log "cloud: passed (down -v)"
+  ok "cloud: passed (down -v)"
 }
 
 main() {
   ensure_engine
   export_secrets  # compose refuses even to build with a secret unset
   build_images
-  : >"$work/times"
   [ "$only" = cloud ] || smoke_edge
   [ "$only" = edge ] || smoke_cloud
   log "passed in $((SECONDS - t_start)) s"
+  echo "compose-smoke: $passed passed, 0 failed" >&2
 }
 
 main "$@"

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Chooses the base images of greentwin's three Dockerfiles and prints them as build arguments
-# (one `NAME=image` a line: PYTHON_BASE, MOSQUITTO_BASE, NODE_BASE).
+# Chooses the base images of greentwin's three Dockerfiles and prints them as the variables
+# compose/services.yml passes as build arguments (GREENTWIN_PYTHON_BASE=…, one a line), ready
+# to append to .env: `scripts/docker-bases.sh >> .env`.
 #
 # With a registry the official images are pulled and used unchanged. Without one (a host that
 # reaches only Debian's archive, PyPI and npm), stand-ins are built from Debian packages:
@@ -16,9 +17,9 @@ debian_image=greentwin-base/debian:bookworm
 
 # name official-image local-image local-dockerfile
 bases=(
-  "PYTHON_BASE python:3.11-slim greentwin-base/python:3.11 python"
-  "MOSQUITTO_BASE eclipse-mosquitto:2.0.18 greentwin-base/mosquitto:2 mosquitto"
-  "NODE_BASE node:20-slim greentwin-base/node:20 node"
+  "GREENTWIN_PYTHON_BASE python:3.11-slim greentwin-base/python:3.11 python"
+  "GREENTWIN_MOSQUITTO_BASE eclipse-mosquitto:2.0.18 greentwin-base/mosquitto:2 mosquitto"
+  "GREENTWIN_NODE_BASE node:20-slim greentwin-base/node:20 node"
 )
 
 log() { echo "docker-bases: $*" >&2; }
