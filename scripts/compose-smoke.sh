@@ -102,12 +102,13 @@ start_engine() {
 }
 
 ensure_engine() {
+  local t0=$SECONDS
   if engine_answers; then
     log "using the engine at ${DOCKER_HOST:-the default socket}"
   else
     install_tools
     start_engine
-    log "using the private engine at $DOCKER_HOST"
+    ok "engine: private dockerd at $DOCKER_HOST answering, $((SECONDS - t0)) s"
   fi
   if docker compose version >/dev/null 2>&1; then
     compose=(docker compose)
@@ -484,9 +485,8 @@ smoke_cloud() {
   t0=$SECONDS
   up "$bridged" "-f docker-compose.yml -f compose/smoke/edge-broker-bridged.yml" broker glove_ingest
   wait_healthy "$bridged" 300
-  # shellcheck disable=SC2046
-  compose_in "$cloud" $(files "$cloud") logs --no-color broker 2>&1 | grep -q "as bridge-$GREENTWIN_SITE" \
-    || fail_service "$cloud" broker "the edge broker's bridge (bridge-$GREENTWIN_SITE) never connected"
+  # The edge half is gone and this glove_ingest dials the edge broker: new samples at the cloud
+  # twin came over the bridge. (Mosquitto's stdout log is buffered, so not read for this.)
   twin_moves "$bridged" "$twin" 60
   ok "cloud: samples flow edge glove_ingest → edge broker → (TLS bridge) → cloud twin"
   down "$bridged"
