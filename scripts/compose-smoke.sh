@@ -68,8 +68,8 @@ install_tools() {
   [ ${#need[@]} -eq 0 ] && return 0
   [ "$(id -u)" = 0 ] || { failed "missing ${need[*]} and not root to install them"; exit 1; }
   log "installing ${need[*]} (Debian packages)"
-  if ! { apt-get update -q && DEBIAN_FRONTEND=noninteractive \
-    apt-get install -y -q --no-install-recommends "${need[@]}"; } >"$work/apt.log" 2>&1; then
+  if ! { timeout 300 apt-get update -q && DEBIAN_FRONTEND=noninteractive \
+    timeout 600 apt-get install -y -q --no-install-recommends "${need[@]}"; } >"$work/apt.log" 2>&1; then
     tail -n 20 "$work/apt.log" >&2
     failed "apt-get install ${need[*]}"
     exit 1
@@ -142,7 +142,7 @@ serve_torch_wheel() {
 
 build_images() {
   local t0=$SECONDS bases line
-  bases=$(bash scripts/docker-bases.sh) || { failed "base images (scripts/docker-bases.sh)"; exit 1; }
+  bases=$(timeout 1800 bash scripts/docker-bases.sh) || { failed "base images (scripts/docker-bases.sh)"; exit 1; }
   for line in $bases; do
     export "${line?}"  # GREENTWIN_<NAME>_BASE=image
   done
@@ -151,7 +151,8 @@ build_images() {
   serve_torch_wheel
   t0=$SECONDS
   log "docker compose build"
-  compose_in greentwin-smoke-edge build >"$work/build.log" 2>&1 \
+  COMPOSE_PROJECT_NAME=greentwin-smoke-edge timeout 1800 "${compose[@]}" build \
+    >"$work/build.log" 2>&1 \
     || { grep -v -E 'EBADENGINE|DEPRECATED|buildx' "$work/build.log" | tail -n 40 >&2
          failed "docker compose build (the failing image's output above)"; exit 1; }
   ok "images built in $((SECONDS - t0)) s"
@@ -170,11 +171,11 @@ port_free() {
 secret() { python3 -c 'import secrets; print(secrets.token_urlsafe(18))'; }
 
 # compose_in PROJECT ARGS…: compose with COMPOSE_PROJECT_NAME set, so runs never collide
-# with a user's stack on the same engine.
+# with a user's stack on the same engine; bounded like every step here.
 compose_in() {
   local project=$1
   shift
-  COMPOSE_PROJECT_NAME=$project "${compose[@]}" "$@"
+  COMPOSE_PROJECT_NAME=$project timeout 600 "${compose[@]}" "$@"
 }
 
 # The secrets a user puts in .env, generated, exported (the environment wins over any .env).

@@ -48,7 +48,7 @@ build_debian() {
   local dir
   dir=$(mktemp -d /var/tmp/greentwin-rootfs.XXXXXX)
   log "debootstrap bookworm minbase from $(host_mirror) (a few minutes)"
-  debootstrap --variant=minbase bookworm "$dir" "$(host_mirror)" >"$dir.log" 2>&1 \
+  timeout 900 debootstrap --variant=minbase bookworm "$dir" "$(host_mirror)" >"$dir.log" 2>&1 \
     || { tail -n 20 "$dir.log" >&2; log "debootstrap failed"; rm -rf "$dir" "$dir.log"; exit 1; }
   # A second copy where update-ca-certificates finds it: a package that pulls in
   # ca-certificates (nodejs does) rebuilds the bundle, and the host's CAs must stay in it.
@@ -67,7 +67,7 @@ build_local() {
   log "building $image from compose/bases/$file.Dockerfile"
   local out
   out=$(mktemp)
-  docker build --network host --build-arg "DEBIAN_BASE=$debian_image" -t "$image" \
+  timeout 900 docker build --network host --build-arg "DEBIAN_BASE=$debian_image" -t "$image" \
     -f "$root/compose/bases/$file.Dockerfile" "$root/compose/bases" >"$out" 2>&1 \
     || { tail -n 30 "$out" >&2; rm -f "$out"; log "building $image failed"; exit 1; }
   rm -f "$out"
