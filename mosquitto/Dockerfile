@@ -6,6 +6,10 @@ FROM ${MOSQUITTO_BASE}
 # bash for the entrypoint and the healthcheck; the Debian stand-in has it already.
 RUN command -v bash >/dev/null || apk add --no-cache bash
 COPY mosquitto.conf /mosquitto/config/mosquitto.conf
+# In a container Mosquitto's stdout is a pipe, block-buffered: `docker logs` showed no
+# connection line for minutes. stderr is unbuffered.
+RUN sed -i 's/^log_dest stdout$/log_dest stderr/' /mosquitto/config/mosquitto.conf \
+ && grep -q '^log_dest stderr$' /mosquitto/config/mosquitto.conf
 COPY acl /mosquitto/config/acl
 RUN mkdir -p /mosquitto/config/conf.d
 COPY make-passwd.sh /mosquitto/config/make-passwd.sh

@@ -456,6 +456,18 @@ make_uplink() {
   uplink_made=1
 }
 
+# bridge_connected PROJECT TIMEOUT: the cloud broker logs the bridge's client logging in.
+bridge_connected() {
+  local deadline=$((SECONDS + $2))
+  # shellcheck disable=SC2046
+  until compose_in "$1" $(files "$1") logs --no-color broker 2>&1 \
+    | grep -q "as bridge-$GREENTWIN_SITE .*u'bridge'"; do
+    [ $SECONDS -ge $deadline ] && fail_service "$1" broker \
+      "the edge broker's bridge (bridge-$GREENTWIN_SITE) did not connect within $2 s"
+    sleep 1
+  done
+}
+
 smoke_cloud() {
   local cloud=greentwin-smoke-cloud half=greentwin-smoke-edgehalf bridged=greentwin-smoke-bridge
   local twin t0
@@ -486,8 +498,10 @@ smoke_cloud() {
   t0=$SECONDS
   up "$bridged" "-f docker-compose.yml -f compose/smoke/edge-broker-bridged.yml" broker glove_ingest
   wait_healthy "$bridged" 300
+  bridge_connected "$cloud" 60
+  ok "cloud: the edge broker's bridge (bridge-$GREENTWIN_SITE, user bridge) is connected to the cloud broker"
   # The edge half is gone and this glove_ingest dials the edge broker: new samples at the cloud
-  # twin came over the bridge. (Mosquitto's stdout log is buffered, so not read for this.)
+  # twin came over the bridge.
   twin_moves "$bridged" "$twin" 60
   ok "cloud: samples flow edge glove_ingest → edge broker → (TLS bridge) → cloud twin"
   down "$bridged"
