@@ -157,6 +157,16 @@ def test_volumes_are_created_owned_by_the_service_user() -> None:
     assert "nodered-data:/data" in str(edge["nodered"]["volumes"])
 
 
+def test_the_broker_image_logs_unbuffered() -> None:
+    """Mosquitto's stdout in a container is block-buffered (no connection lines in
+    `docker logs` for minutes): the image switches the config's log_dest to stderr."""
+    assert "log_dest stdout" in (REPO_ROOT / "mosquitto" / "mosquitto.conf").read_text()
+    assert (
+        "s/^log_dest stdout$/log_dest stderr/"
+        in (REPO_ROOT / "mosquitto" / "Dockerfile").read_text()
+    )
+
+
 def test_the_readme_deploy_commands_are_the_smoke_runs() -> None:
     readme = (REPO_ROOT / "README.md").read_text()
     smoke = (REPO_ROOT / "scripts" / "compose-smoke.sh").read_text()
