@@ -154,7 +154,8 @@ build_images() {
   COMPOSE_PROJECT_NAME=greentwin-smoke-edge timeout 1800 "${compose[@]}" build \
     >"$work/build.log" 2>&1 \
     || { grep -v -E 'EBADENGINE|DEPRECATED|buildx' "$work/build.log" | tail -n 40 >&2
-         failed "docker compose build (the failing image's output above)"; exit 1; }
+         failed "docker compose build: $(grep -o -E "Service '[^']+' failed to build.*|failed to solve.*" \
+           "$work/build.log" | tail -n 1 || echo 'see the output above')"; exit 1; }
   ok "images built in $((SECONDS - t0)) s"
 }
 
