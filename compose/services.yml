@@ -36,7 +36,7 @@ x-health: &health
 
 # HTTP 200 from the container's own HEALTH_PORT and HEALTH_PATH (default /metrics).
 x-http-health: &http-health
-  test: ["CMD", "bash", "-c", "exec 3<>/dev/tcp/127.0.0.1/$$HEALTH_PORT && printf 'GET %s HTTP/1.0\\r\\n\\r\\n' \"$${HEALTH_PATH:-/metrics}\" >&3 && read -r _ code _ <&3 && [ \"$$code\" = 200 ]"]
+  test: ["CMD", "bash", "-c", "p=$${HEALTH_PATH:-/metrics}; exec 3<>/dev/tcp/127.0.0.1/$$HEALTH_PORT && printf 'GET %s HTTP/1.0\\r\\n\\r\\n' \"$$p\" >&3 && read -r _ code _ <&3 && { [ \"$$code\" = 200 ] || { echo \"HTTP $$code on $$p\"; exit 1; }; }"]
   <<: *health
 
 services:
