@@ -49,7 +49,7 @@ cleanup() {
   if [ "$uplink_made" = 1 ]; then docker network rm greentwin-smoke-uplink >/dev/null 2>&1 || true; fi
   if [ -n "$wheel_server" ]; then kill "$wheel_server" 2>/dev/null || true; fi
   if [ "$started_engine" = 1 ] && [ "${GREENTWIN_SMOKE_KEEP_ENGINE:-0}" != 1 ]; then
-    kill "$(cat "$state/dockerd.pid")" 2>/dev/null || true
+    stop_engine
   fi
   rm -rf "$work"
 }
@@ -99,6 +99,18 @@ start_engine() {
     fi
     sleep 1
   done
+}
+
+# Stops the dockerd this run started (bounded) and releases the namespace mount it leaves.
+stop_engine() {
+  local pid
+  pid=$(cat "$state/dockerd.pid" 2>/dev/null) || return 0
+  kill "$pid" 2>/dev/null || return 0
+  for _ in $(seq 30); do
+    kill -0 "$pid" 2>/dev/null || break
+    sleep 1
+  done
+  umount /run/greentwin-smoke/netns/default 2>/dev/null || true
 }
 
 ensure_engine() {
