@@ -21,6 +21,7 @@ from playwright.async_api import async_playwright
 from twin_harness import VIEWER, pct, publish_samples, stack
 
 from services.twin_state.browser import HEADLESS_ARGS, chromium_binary
+from shared.mqtt import hold
 
 CHROMIUM = chromium_binary() or "/usr/bin/chromium"
 ARGS = list(HEADLESS_ARGS)
@@ -43,7 +44,7 @@ async def main() -> None:
     args = ap.parse_args()
     with stack() as st:
         pub = st.bus("bench-glove", "glove_ingest")
-        pub_task = asyncio.create_task(pub.run())
+        pub_task = asyncio.create_task(hold(pub))
         await pub.wait_connected()
         async with async_playwright() as p:
             browser = await p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)

@@ -27,11 +27,23 @@ class ArmSettings(ServiceSettings):
     port: str | None = Field(None, description="serial port of the arm board (driver=serial)")
     baudrate: Annotated[int, Field(ge=1200, le=4_000_000)] = 115200
     config_file: Path | None = Field(None, description="JSON per-arm config (limits, mapping)")
+    scene_file: Path | None = Field(
+        None,
+        description="JSON greenhouse layout the collision guard checks against "
+        "(unset: the default scene, shared/armmodel/scene_default.json; see docs/physics.md)",
+    )
     default_mode: Mode = Field(
         "Digital2Digital",
         description="mode until a retained twin/mode arrives (the default moves no hardware)",
     )
     state_rate_hz: Annotated[float, Field(gt=0, le=100)] = 20.0
+    state_dir: Path = Field(
+        Path.home() / ".local/state/greentwin",
+        description="where the e-stop latch and the mode survive restarts (one file per arm)",
+    )
+    max_gloves: Annotated[int, Field(ge=1, le=4096)] = Field(
+        64, description="gloves tracked at once (more are refused and counted)"
+    )
 
     @model_validator(mode="after")
     def _port_for_serial(self) -> Self:

@@ -57,6 +57,12 @@ class TwinSettings(ServiceSettings):
     prediction_stale_ms: Annotated[float, Field(gt=0, le=10_000)] = Field(
         200.0, description="a prediction older than this (past its target) is not shown"
     )
+    max_gloves: Annotated[int, Field(ge=1, le=256)] = Field(
+        64,
+        description="gloves shown at once; past it a new glove takes the place of one silent "
+        "for 30 s, else it is refused (counted, logged by sample)",
+    )
+    max_arms: Annotated[int, Field(ge=1, le=64)] = Field(16, description="arms shown at once")
     latency_link: str | None = Field(
         None, description="probe link whose estimate the page charts (unset: the latest of any)"
     )
@@ -64,6 +70,12 @@ class TwinSettings(ServiceSettings):
     serial_baud: Annotated[int, Field(ge=300, le=4_000_000)] = 115200
     console_role: Role = Field("operator", description="the role a serial console line has")
     web_dir: Path | None = Field(None, description="the page's folder (default: the package's)")
+    scene_file: Path | None = Field(
+        None,
+        description="JSON greenhouse layout: drawn on the page, and targets that would collide "
+        "with it are refused (unset: shared/armmodel/scene_default.json; give the arm "
+        "commander the same file)",
+    )
 
     def token_roles(self) -> dict[str, Role]:
         """The configured tokens; raises ValueError on a malformed TOKENS value."""
