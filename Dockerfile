@@ -20,9 +20,11 @@ ENV PYTHONDONTWRITEBYTECODE=1 PYTHONUNBUFFERED=1 PIP_NO_CACHE_DIR=1
 ARG PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu
 ARG PIP_FIND_LINKS=""
 ARG TORCH=torch==2.13.0+cpu
-# The twin's SQLite volume is created from this directory, so it belongs to the service user.
+# The twin's SQLite volume and the arm commander's latch volume are created from these
+# directories, so they belong to the service user.
 RUN useradd --create-home --uid 10001 greentwin \
- && mkdir -p /var/lib/greentwin && chown greentwin:greentwin /var/lib/greentwin
+ && mkdir -p /var/lib/greentwin /var/lib/greentwin-arm \
+ && chown greentwin:greentwin /var/lib/greentwin /var/lib/greentwin-arm
 WORKDIR /app
 # Dependencies first, in their own layers, so that a code change rebuilds in seconds: torch
 # (the largest), then the project's dependencies resolved from pyproject.toml alone.

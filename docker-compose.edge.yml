@@ -29,3 +29,6 @@ services:
       - ${GREENTWIN_CERTS_DIR:-./certs}:/certs:ro
     devices:
       - ${GREENTWIN_ARM_DEVICE:-/dev/null}:/dev/arm
+
+volumes:
+  arm-data:

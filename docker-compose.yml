@@ -33,3 +33,4 @@ volumes:
   broker-data:
   nodered-data:
   twin-data:
+  arm-data:

@@ -132,7 +132,11 @@ services:
       GREENTWIN_ARM_PORT: /dev/arm
       GREENTWIN_ARM_METRICS_PORT: "9103"
       GREENTWIN_ARM_METRICS_HOST: 0.0.0.0
+      # The e-stop latch and the mode must outlive the container, not only a restart.
+      GREENTWIN_ARM_STATE_DIR: /var/lib/greentwin-arm
       HEALTH_PORT: "9103"
+    volumes:
+      - arm-data:/var/lib/greentwin-arm
     healthcheck: *http-health
 
   twin_state:
@@ -174,3 +178,4 @@ volumes:
   broker-data:
   nodered-data:
   twin-data:
+  arm-data:

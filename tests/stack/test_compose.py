@@ -150,11 +150,16 @@ def test_dockerfiles_take_their_bases_as_build_arguments() -> None:
 def test_volumes_are_created_owned_by_the_service_user() -> None:
     """A new named volume copies the ownership of the image's directory: the twin (uid 10001)
     and Node-RED (user node) crash-looped on root-owned volumes."""
-    assert "chown greentwin:greentwin /var/lib/greentwin" in (REPO_ROOT / "Dockerfile").read_text()
+    dockerfile = (REPO_ROOT / "Dockerfile").read_text()
+    assert "chown greentwin:greentwin /var/lib/greentwin /var/lib/greentwin-arm" in dockerfile
     assert "chown node:node /data" in (REPO_ROOT / "nodered" / "Dockerfile").read_text()
     edge = services_of("docker-compose.yml")
     assert "twin-data:/var/lib/greentwin" in str(edge["twin_state"]["volumes"])
     assert "nodered-data:/data" in str(edge["nodered"]["volumes"])
+    for file in ("docker-compose.yml", "docker-compose.edge.yml"):
+        arm = services_of(file)["arm_commander"]
+        assert "arm-data:/var/lib/greentwin-arm" in str(arm["volumes"]), file
+        assert arm["environment"]["GREENTWIN_ARM_STATE_DIR"] == "/var/lib/greentwin-arm", file
 
 
 def test_the_broker_image_logs_unbuffered() -> None:
