@@ -24,6 +24,7 @@ wheel_server=
 uplink_made=0
 declare -A projects=()  # project → its compose -f arguments, for `down -v` at exit
 t_start=$SECONDS
+switched_to=  # the mode switch_mode set, for the arm commander's latch check
 
 log() { echo "compose-smoke: $*" >&2; }
 
@@ -378,7 +379,20 @@ switch_mode() {
   expect_code "$project" twin_state 412 "PUT /api/v1/mode with a stale If-Match"
   now=$(http GET "$base/api/v1/mode" "$viewer_token" | json 'd["mode"]')
   [ "$now" = "$target" ] || fail_service "$project" twin_state "mode is $now after switching to $target"
-  ok "mode switched $mode → $target (If-Match $etag); viewer 403, stale 412"
+  switched_to=$target
+  ok "edge: mode switched $mode → $target (If-Match $etag); viewer 403, stale 412"
+}
+
+# latch_on_volume PROJECT TIMEOUT: the arm commander wrote the mode it took from the twin to
+# its latch file, on the arm-data volume (so the volume is writable by its user).
+latch_on_volume() {
+  local deadline=$((SECONDS + $2)) file="/var/lib/greentwin-arm/$GREENTWIN_SITE.arm1.latch.json"
+  until compose_in "$1" exec -T arm_commander grep -q "\"$switched_to\"" "$file" 2>/dev/null; do
+    [ $SECONDS -ge $deadline ] && fail_service "$1" arm_commander \
+      "no $file with the new mode within $2 s (the latch volume)"
+    sleep 1
+  done
+  ok "edge: the arm commander's latch holds the new mode on its volume ($file)"
 }
 
 # check_metrics PROJECT SERVICE URL METRIC
@@ -407,6 +421,7 @@ smoke_edge() {
   twin_moves "$project" "$twin" 60
   ok "edge: the twin's hands move (recording replayed through glove_ingest)"
   switch_mode "$project" "$twin"
+  latch_on_volume "$project" 30
   http GET "$twin/" "" >/dev/null
   expect_code "$project" twin_state 200 "GET / (the 3D page)"
   http GET "$twin/vendor/three/three.module.js" "" >/dev/null
