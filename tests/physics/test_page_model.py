@@ -18,6 +18,7 @@ from shared.schemas import ArmCollision, ArmJoints, ArmState, now_ns
 from shared.topics import ARM_STATE
 from tests.conftest import BusFactory
 from tests.twin.conftest import VIEWER, TwinFactory
+from tests.twin.test_page import wait_js  # the page's CSP forbids wait_for_function
 
 pytestmark = pytest.mark.integration
 CHROMIUM = chromium_binary() or "/usr/bin/chromium"
@@ -66,15 +67,13 @@ async def test_the_page_draws_the_mjcf_arm_and_the_scene_and_marks_a_refusal(
             page = await browser.new_page(viewport={"width": 1200, "height": 700})
             page.on("pageerror", lambda e: errors.append(str(e)))
             await page.goto(f"{twin.url}/#token={VIEWER}")
-            await page.wait_for_function(
-                "window.greentwin && window.greentwin.armModel", timeout=15000
-            )
+            await wait_js(page, "window.greentwin && window.greentwin.armModel", 15)
             n = await page.evaluate("window.greentwin.sceneObjects")
             assert n == len(default_scene().objects) + 1  # and the floor
             assert await page.locator("#j_elbow").get_attribute("max") == "120"
             await arm.publish(ARM_STATE, state(1), arm="arm1")
-            await page.wait_for_function(
-                "window.greentwin.state && window.greentwin.state.arms.length > 0", timeout=10000
+            await wait_js(
+                page, "window.greentwin.state && window.greentwin.state.arms.length > 0", 10
             )
             for body in BODIES:
                 got = np.array(await page.evaluate(f"window.greentwin.armPoint('{body}')"))
@@ -84,13 +83,13 @@ async def test_the_page_draws_the_mjcf_arm_and_the_scene_and_marks_a_refusal(
                 pose=state(0).reported, t_ns=now_ns(),  # type: ignore[arg-type]
             )  # fmt: skip
             await arm.publish(ARM_STATE, state(2, hit), arm="arm1")
-            await page.wait_for_function("window.greentwin.collision !== null", timeout=10000)
+            await wait_js(page, "window.greentwin.collision !== null", 10)
             text = await page.locator("#collision").text_content()
             assert text == "refused: jaw_left would hit tray_1 (-3 mm)"
             ARTIFACTS.mkdir(exist_ok=True)
             await page.screenshot(path=str(ARTIFACTS / "physics_page.png"))
             await arm.publish(ARM_STATE, state(3), arm="arm1")
-            await page.wait_for_function("window.greentwin.collision === null", timeout=10000)
+            await wait_js(page, "window.greentwin.collision === null", 10)
         finally:
             await browser.close()
     assert errors == []

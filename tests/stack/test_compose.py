@@ -22,14 +22,7 @@ from services.stack.broker import REPO_ROOT, SERVICE_USERS
 from services.stack.plan import SERVICES, StackConfig, plan
 from shared.settings import ServiceSettings
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 FILES = ["docker-compose.yml", "docker-compose.cloud.yml", "docker-compose.edge.yml"]
-# The broker's users, as mosquitto/make-passwd.sh reads them: the ACL file's `user` lines.
-SERVICE_USERS = [
-    line.split()[1]
-    for line in (REPO_ROOT / "mosquitto" / "acl").read_text().splitlines()
-    if line.startswith("user ")
-]
 
 
 def secrets_env() -> dict[str, str]:
