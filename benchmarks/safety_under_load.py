@@ -7,7 +7,8 @@ Three measurements, each printed as a table (docs/bench/safety.md has the latest
    process) and, before each e-stop, 10,000 valid samples flood the followed glove's own topic;
 2. an engaged e-stop across a broker SIGKILL (retained message lost) and a commander SIGKILL:
    still engaged after both restart, in N of N trials;
-3. `--soak S`: 100 gloves (two ingest processes) → predictor → twin → arm commander for S
+3. `--soak S [--gloves G]`: G gloves (default 100, two ingest processes) → predictor → twin →
+   arm commander for S
    seconds: the age of what each service acted on (its `greentwin_input_age_seconds`), drops,
    and each process's RSS at the start and the end.
 
@@ -316,10 +317,10 @@ def rss_mib(pid: int) -> float:
     return float("nan")
 
 
-async def soak(broker: MosquittoBroker, tmp: Path, seconds: float) -> None:
+async def soak(broker: MosquittoBroker, tmp: Path, seconds: float, gloves: int) -> None:
     with stack_on(broker, tmp) as stack:
-        start_gloves(stack, "glove_ingest_a", "ga", 50)
-        start_gloves(stack, "glove_ingest_b", "gb", 50)
+        start_gloves(stack, "glove_ingest_a", "ga", gloves // 2)
+        start_gloves(stack, "glove_ingest_b", "gb", gloves - gloves // 2)
         pred = stack.env("GREENTWIN_PREDICTOR_", "predictor")
         stack.start("predictor", "services.predictor", pred, "GREENTWIN_PREDICTOR_METRICS_PORT")
         twin = stack.env(
@@ -340,7 +341,7 @@ async def soak(broker: MosquittoBroker, tmp: Path, seconds: float) -> None:
         for n, port in stack.metrics.items():
             with contextlib.suppress(OSError):
                 texts[n] = scrape(port)
-    print(f"\n## Soak: 100 gloves × 50 Hz for {seconds:.0f} s (after warm-up)\n")
+    print(f"\n## Soak: {gloves} gloves × 50 Hz for {seconds:.0f} s (after warm-up)\n")
     print("| service | acted on | age p99 ms (bucket bound) | stale dropped | superseded | "
           "RSS start MiB | RSS end MiB | growth |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|")
@@ -359,6 +360,7 @@ async def main() -> None:
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--restarts", type=int, default=10)
     ap.add_argument("--soak", type=float, default=0.0, help="seconds (0: no soak)")
+    ap.add_argument("--gloves", type=int, default=100, help="gloves in the soak")
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
     with tempfile.TemporaryDirectory() as d:
@@ -371,7 +373,7 @@ async def main() -> None:
             if args.restarts:
                 await restarts(broker, tmp, args.restarts)
             if args.soak:
-                await soak(broker, tmp, args.soak)
+                await soak(broker, tmp, args.soak, args.gloves)
         finally:
             broker.stop()
     print(f"\nload average at the end: {os.getloadavg()[0]:.1f}")
