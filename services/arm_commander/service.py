@@ -24,7 +24,7 @@ from services.arm_commander.serial_link import HardwareRefused, SerialDriver
 from services.arm_commander.settings import ArmSettings
 from shared.logs import event
 from shared.mqtt import Bus
-from shared.runner import Body
+from shared.runner import Body, make_bus
 from shared.schemas import ArmCommand, ArmTarget, EStop, GloveSample, TwinMode, now_ns
 from shared.schemas.arm import ArmStatus
 from shared.topics import (
@@ -41,8 +41,18 @@ log = logging.getLogger("greentwin.arm")
 
 
 class ArmService:
-    def __init__(self, bus: Bus, settings: ArmSettings, driver: ArmDriver | None = None) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        settings: ArmSettings,
+        driver: ArmDriver | None = None,
+        safety_bus: Bus | None = None,
+    ) -> None:
         self.bus = bus
+        # E-stop and mode on a session of their own: on one TCP connection they would wait
+        # behind every sample already in flight to this process (a flood on the followed
+        # glove's topic); on their own socket they are read in the next loop iteration.
+        self.safety_bus = safety_bus or bus
         self.settings = settings
         self.config = ArmConfig.load(settings.config_file)
         guard = load_guard(settings.scene_file)
@@ -78,9 +88,9 @@ class ArmService:
         else:
             self.bus.subscribe(GLOVE_SAMPLE, self.on_sample)
         self.bus.subscribe(TWIN_ARM_TARGET, self.on_target)
-        self.bus.subscribe(TWIN_MODE, self.on_mode)
-        self.bus.subscribe(ARM_ESTOP, self.on_estop, arm=self.settings.arm)
-        self.bus.on_connect(self.reassert)
+        self.safety_bus.subscribe(TWIN_MODE, self.on_mode)
+        self.safety_bus.subscribe(ARM_ESTOP, self.on_estop, arm=self.settings.arm)
+        self.safety_bus.on_connect(self.reassert)
 
     # -- handlers: state changes only, never a wait ------------------------------------
     async def on_sample(self, s: GloveSample, _params: Mapping[str, str]) -> None:
@@ -119,7 +129,7 @@ class ArmService:
         lost it), and the state is published at once."""
         msg = self.c.estop_message()
         if msg is not None:
-            await self.bus.publish(ARM_ESTOP, msg, arm=self.c.arm)
+            await self.safety_bus.publish(ARM_ESTOP, msg, arm=self.c.arm)
             event(log, logging.WARNING, "estop_reasserted", arm=self.c.arm, by=msg.by)
         await self.publish_state()
 
@@ -217,8 +227,13 @@ class ArmService:
                 tg.create_task(coro, name=f"arm_commander.{name}")
 
 
-async def run(bus: Bus, settings: ArmSettings, driver: ArmDriver | None = None) -> None:
-    service = ArmService(bus, settings, driver)
+async def run(
+    bus: Bus,
+    settings: ArmSettings,
+    driver: ArmDriver | None = None,
+    safety_bus: Bus | None = None,
+) -> None:
+    service = ArmService(bus, settings, driver, safety_bus)
     service.register()
     event(
         log,
@@ -233,6 +248,8 @@ async def run(bus: Bus, settings: ArmSettings, driver: ArmDriver | None = None) 
 
 def body_for(settings: ArmSettings) -> Body:
     async def body(bus: Bus) -> None:
-        await run(bus, settings)
+        own = settings.model_copy(update={"instance": f"{settings.instance}.safety"})
+        async with make_bus("arm_commander", bus.settings, own) as safety_bus:
+            await run(bus, settings, safety_bus=safety_bus)
 
     return body
