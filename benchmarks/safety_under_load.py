@@ -271,6 +271,8 @@ async def restarts(broker: MosquittoBroker, tmp: Path, trials: int) -> None:
                 t = await watch.status_after(0, "estop", 15.0)
                 ok = t is not None and all(s.status == "estop" for _, s in watch.states[-3:])
                 held += ok
+                if not ok:
+                    print("restart: states", [(s.status, s.detail[:40]) for _, s in watch.states[-3:]], flush=True)
                 reset = EStop(arm="arm1", engaged=False, by="bench", reason="next", t_ns=now_ns())
                 await op.wait_connected(15)
                 await op.publish(ARM_ESTOP, reset, arm="arm1")

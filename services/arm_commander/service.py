@@ -123,6 +123,8 @@ class ArmService:
         """Write the latch to disk in a thread: the control loop halts the arm meanwhile."""
         if self.c.latch_dirty:
             await asyncio.to_thread(self.c.flush_latch)
+            self._force_state = True
+            self._wake.set()
 
     async def reassert(self) -> None:
         """After every connect: an engaged latch goes back on the bus (the broker may have
@@ -169,6 +171,10 @@ class ArmService:
             await self.publish_state()
 
     async def publish_state(self) -> None:
+        if self.c.latch_dirty:
+            # The arm already holds; what it reports follows once the latch is on disk, so a
+            # reported `estop` survives a crash of the commander and the broker together.
+            return
         state = self.c.state()
         for s in ("ok", "halted", "safe_pose", "estop", "simulated", "disconnected"):
             metrics.STATUS.labels(self.c.arm, s).set(1 if s == state.status else 0)
