@@ -22,13 +22,22 @@ def _csv_ints(text: str) -> list[int]:
 
 @app.command()
 def evaluate(
-    train: PathsOpt,
+    train: Annotated[
+        list[Path] | None, typer.Option(help="people to fit on: data, person folder or CSV; repeat")
+    ] = None,
     test: Annotated[list[Path] | None, typer.Option(help="held-out data; repeat")] = None,
     signs: Annotated[str, typer.Option(help="dynamic, static or all")] = "dynamic",
     horizons: Annotated[str, typer.Option(help="ms, comma-separated")] = "20,40,60,80,100",
     predictors: Annotated[
-        str, typer.Option(help="comma-separated names")
-    ] = "hold,constant_velocity,kalman,linear,mlp,ddpg",
+        str | None,
+        typer.Option(
+            help="comma-separated names (default: hold,constant_velocity,kalman,linear,mlp,"
+            "ddpg,served; with --model alone: hold,constant_velocity,model,served)"
+        ),
+    ] = None,
+    model: Annotated[
+        Path | None, typer.Option(help="score this saved model file (no --train needed)")
+    ] = None,
     steps: Annotated[int, typer.Option(help="DDPG training steps")] = 50_000,
     cv: Annotated[int, typer.Option(help="leave-people-out folds over --train (0 = off)")] = 0,
     keep_spins: Annotated[bool, typer.Option(help="keep takes whose roll spins > 180°")] = False,
@@ -49,19 +58,24 @@ def evaluate(
         raise typer.BadParameter("--signs must be dynamic, static or all")
     if not cv and not test:
         raise typer.BadParameter("give --test, or --cv N for leave-people-out")
+    if not train and model is None:
+        raise typer.BadParameter("give --train people to fit on, or --model FILE to score")
     try:
         report = run_eval(
-            train,
+            train or [],
             test or [],
             signs=signs,  # type: ignore[arg-type]
             horizons_ms=_csv_ints(horizons),
-            predictors=[p.strip() for p in predictors.split(",") if p.strip()],
+            predictors=[p.strip() for p in predictors.split(",") if p.strip()]
+            if predictors
+            else None,
             steps=steps,
             cv=cv,
             keep_spins=keep_spins,
             seed=seed,
             say=lambda s: typer.echo(s, err=True),
             save_models=save_models,
+            model_path=model,
         )
     except (ValueError, FileNotFoundError) as exc:
         typer.echo(f"error: {exc}", err=True)

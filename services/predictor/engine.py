@@ -16,6 +16,8 @@ import numpy.typing as npt
 
 from services.predictor.data import ROLL, turns_to_centre, wrap_deg
 from services.predictor.model import PredictorModel
+from services.predictor.selector import CandidateBank
+from shared.handmath import MinMaxNormalizer
 from shared.logs import event
 
 log = logging.getLogger("greentwin.predictor")
@@ -39,6 +41,17 @@ def predict_deg(model: PredictorModel, windows_deg: F64, k: int) -> F64:
     pred = model.normalizer.inverse(model.predict(x, k))
     pred[:, ROLL] -= shift
     return to_message_range(pred)
+
+
+def candidates_deg(bank: CandidateBank, norm: MinMaxNormalizer, windows_deg: F64, k: int) -> F64:
+    """Windows (N, w, 7) in degrees → every candidate's hand (C, N, 7) in degrees, in the
+    windows' own (continuous-roll) frame, so a later sample of the same stream scores it."""
+    win = windows_deg.copy()
+    shift = turns_to_centre(win[:, -1, ROLL])
+    win[:, :, ROLL] += shift[:, None]
+    out = norm.inverse(bank.predict(norm.transform(win), k))
+    out[:, :, ROLL] -= shift[None, :]
+    return out
 
 
 class ModelBook:

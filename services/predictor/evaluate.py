@@ -29,14 +29,30 @@ from services.predictor.data import (
     make_windows,
     phys_bounds_norm,
 )
-from services.predictor.model import Kind
+from services.predictor.model import Kind, PredictorModel
+from services.predictor.progress import Progress
+from services.predictor.selector import bank_for_model
+from services.predictor.served import replay_served
 from shared.handmath import MinMaxNormalizer
 from shared.recordings import SignFilter
 from shared.schemas import JOINTS
 
 log = logging.getLogger("greentwin.predictor.evaluate")
 F64 = npt.NDArray[np.float64]
-ALL_PREDICTORS = ("hold", "constant_velocity", "kalman", "linear", "mlp", "ddpg", "ddpg_paper")
+ALL_PREDICTORS = (
+    "hold",
+    "constant_velocity",
+    "kalman",
+    "linear",
+    "mlp",
+    "ddpg",
+    "served",
+    "ddpg_paper",
+    "model",
+)
+DEFAULT_PREDICTORS = ALL_PREDICTORS[:7]
+# With --model and no --train: only what needs no fitting (the file's model is "model").
+MODEL_ONLY = ("hold", "constant_velocity", "model", "served")
 PAPER_TABLE2 = {
     "overall": 0.014206,
     "thumb": 0.017617,
@@ -80,6 +96,38 @@ class DDPGPredictor:
     def predict(self, x: Arr, k: int) -> F64:
         out: F64 = self.model.predict(x, k)
         return out
+
+
+class FilePredictor:
+    """A saved model file scored as it is (`--model`): no training."""
+
+    name = "model"
+
+    def __init__(self, model: PredictorModel) -> None:
+        self.model = model
+
+    def fit(self, train: Mapping[int, Windows], val: Mapping[int, Windows]) -> None:
+        return None
+
+    def predict(self, x: Arr, k: int) -> F64:
+        if k not in self.model.horizons:
+            raise ValueError(
+                f"the model has horizons {[20 * h for h in self.model.horizons]} ms, not {20 * k}"
+            )
+        return self.model.predict(x, k)
+
+
+def describe_model(model: PredictorModel) -> str:
+    """An honest name: the improved form's kept actor is usually the pre-trained one."""
+    prov = model.provenance
+    if model.kind != "ddpg":
+        return f"{model.kind} (the paper's DDPG)"
+    kept = prov.get("kept_step")
+    if kept == 0 and prov.get("pretrained", True):
+        return "ridge + supervised pre-trained actor (DDPG steps: none kept)"
+    if not prov.get("pretrained", True):
+        return f"ridge + DDPG-trained actor (no pre-training, kept step {kept})"
+    return f"ridge + pre-trained actor, DDPG-tuned (kept step {kept})"
 
 
 def make_predictor(name: str, norm: MinMaxNormalizer, steps: int, seed: int = 0) -> Predictor:
@@ -135,7 +183,7 @@ def split_validation(users: Sequence[str]) -> tuple[list[str], list[str]]:
 
 
 def _one_fold(
-    train_ts: TakeSet,
+    train_ts: TakeSet | None,
     test_ts: TakeSet,
     horizons: Sequence[int],
     names: Sequence[str],
@@ -145,19 +193,45 @@ def _one_fold(
     seed: int,
     say: Callable[[str], None],
     save_models: Path | None = None,
+    model: PredictorModel | None = None,
+    extra: dict[str, Any] | None = None,
 ) -> MinMaxNormalizer:
-    norm = fit_normalizer(train_ts)
-    fit_users, val_users = split_validation(train_ts.users)
-    fit_ts, val_ts = train_ts.subset(fit_users), train_ts.subset(val_users)
-    train_w = {k: make_windows(fit_ts, norm, k) for k in horizons}
-    val_w = {k: make_windows(val_ts, norm, k) for k in horizons}
+    """Fit on `train_ts` (if any), score on `test_ts`. With a model file, its normalization
+    is used for everything (it is what the service uses)."""
+    norm = model.normalizer if model is not None else fit_normalizer(_need(train_ts))
+    train_w: dict[int, Windows] = {}
+    val_w: dict[int, Windows] = {}
+    fit_users: list[str] = []
+    val_users: list[str] = []
+    if train_ts is not None and train_ts.takes:
+        fit_users, val_users = split_validation(train_ts.users)
+        fit_ts, val_ts = train_ts.subset(fit_users), train_ts.subset(val_users)
+        train_w = {k: make_windows(fit_ts, norm, k) for k in horizons}
+        val_w = {k: make_windows(val_ts, norm, k) for k in horizons}
     test_w = {k: make_windows(test_ts, norm, k) for k in horizons}
+    served_model = model
+    bar = Progress(len(names) * len(horizons), "evaluate")
     for name in names:
-        pred = make_predictor(name, norm, steps, seed)
+        if name == "served":
+            continue
+        if name == "model":
+            pred: Predictor = FilePredictor(_need_model(model))
+        else:
+            if not train_w and name not in MODEL_ONLY:
+                raise ValueError(
+                    f"{name} needs training people (--train); with --model alone "
+                    f"only {', '.join(MODEL_ONLY)} can be scored"
+                )
+            pred = make_predictor(name, norm, steps, seed)
         t0 = time.perf_counter()
         pred.fit(train_w, val_w)
         timing[f"{name}.fit_s"] = timing.get(f"{name}.fit_s", 0.0) + time.perf_counter() - t0
         say(f"{name}: fitted in {time.perf_counter() - t0:.1f} s")
+        if isinstance(pred, DDPGPredictor):
+            if served_model is None and name == "ddpg":
+                served_model = pred.model
+            if extra is not None:
+                extra.setdefault("labels", {})[name] = describe_model(pred.model)
         if save_models is not None and isinstance(pred, DDPGPredictor):
             pred.model.provenance.update(
                 {"fit_users": fit_users, "validation_users": val_users, "signs": "see data"}
@@ -166,6 +240,7 @@ def _one_fold(
             pred.model.save(save_models / f"{name}.pt")
             say(f"{name}: saved {save_models / f'{name}.pt'}")
         for k in horizons:
+            bar.update(note=f"{name} {20 * k} ms")
             w = test_w[k]
             if not len(w):
                 continue
@@ -173,7 +248,51 @@ def _one_fold(
             p = pred.predict(w.x, k)
             timing[f"{name}.predict_us_per_window"] = (time.perf_counter() - t1) / len(w) * 1e6
             accs.setdefault((name, k), _Acc()).add(p, w.y, norm)
+    if "served" in names:
+        bank = bank_for_model(served_model)
+        for k in horizons:
+            bar.update(note=f"served {20 * k} ms")
+            if served_model is not None and k not in served_model.horizons:
+                raise ValueError(f"served: the model has no {20 * k} ms horizon")
+            t1 = time.perf_counter()
+            p, y, counts = replay_served(test_ts, norm, bank, k)
+            timing["served.replay_s"] = (
+                timing.get("served.replay_s", 0.0) + time.perf_counter() - t1
+            )
+            if len(y):
+                accs.setdefault(("served", k), _Acc()).add(p, y, norm)
+            if extra is not None:
+                share = extra.setdefault("served", {}).setdefault(str(20 * k), {})
+                for c, n in counts.items():
+                    share[c] = share.get(c, 0) + n
+        if extra is not None:
+            extra.setdefault("labels", {})["served"] = (
+                "best recent of " + ", ".join(bank.names) + " per glove (the service's selector)"
+            )
     return norm
+
+
+def _need(ts: TakeSet | None) -> TakeSet:
+    if ts is None or not ts.takes:
+        raise ValueError("no training takes")
+    return ts
+
+
+def _need_model(model: PredictorModel | None) -> PredictorModel:
+    if model is None:
+        raise ValueError("predictor 'model' needs --model FILE")
+    return model
+
+
+def check_takes(ts: TakeSet, what: str, w: int = 20) -> None:
+    """A take too short for one window and its target gives nothing to score: say so."""
+    for t in ts.takes:
+        if len(t) <= w:
+            raise ValueError(
+                f"{what} take {t.path} has {len(t)} sample{'s' if len(t) != 1 else ''}: a "
+                f"prediction needs a full window of {w} samples and the true sample after it "
+                f"(at least {w + 1} rows at 20 ms), so it cannot be scored"
+            )
 
 
 def evaluate(
@@ -182,26 +301,40 @@ def evaluate(
     *,
     signs: SignFilter = "dynamic",
     horizons_ms: Sequence[int] = (20, 40, 60, 80, 100),
-    predictors: Sequence[str] = ALL_PREDICTORS[:6],
+    predictors: Sequence[str] | None = None,
     steps: int = 50_000,
     cv: int = 0,
     keep_spins: bool = False,
     seed: int = 0,
     say: Callable[[str], None] = lambda s: None,
     save_models: Path | None = None,
+    model_path: Path | None = None,
 ) -> dict[str, Any]:
-    """Train on `train`, score on `test` (or leave-people-out with `cv` folds over `train`)."""
+    """Train on `train`, score on `test` (or leave-people-out with `cv` folds over `train`);
+    with `model_path`, score that saved model (no training needed)."""
+    model = _load_model(model_path) if model_path is not None else None
+    if predictors is None:
+        predictors = DEFAULT_PREDICTORS if train else MODEL_ONLY
     for name in predictors:
         if name not in ALL_PREDICTORS:
             raise ValueError(f"unknown predictor {name!r} (known: {', '.join(ALL_PREDICTORS)})")
+    if model is None and not train:
+        raise ValueError("give --train people to fit on, or --model FILE to score")
+    for p in [*train, *test]:
+        if not Path(p).exists():
+            raise ValueError(f"no such file or folder: {p}")
     horizons = sorted({horizon_steps(h) for h in horizons_ms})
-    train_ts = load_takes(train, signs, keep_spins=keep_spins)
-    if not train_ts.takes:
-        raise ValueError("no training takes")
+    train_ts = load_takes(train, signs, keep_spins=keep_spins) if train else None
+    if train and (train_ts is None or not train_ts.takes):
+        raise ValueError(f"no training takes ({signs} signs) under {', '.join(map(str, train))}")
+    if train_ts is not None:
+        check_takes(train_ts, "training")
     accs: dict[tuple[str, int], _Acc] = {}
     timing: dict[str, float] = {}
     folds: list[dict[str, Any]] = []
+    extra: dict[str, Any] = {}
     if cv:
+        train_ts = _need(train_ts)
         users = train_ts.users
         if cv < 2 or cv > len(users):
             raise ValueError(f"--cv needs 2..{len(users)} folds")
@@ -211,19 +344,28 @@ def evaluate(
             rest = [u for u in users if u not in held]
             _one_fold(
                 train_ts.subset(rest), train_ts.subset(held), horizons, predictors,
-                steps, accs, timing, seed, say,
+                steps, accs, timing, seed, say, model=model, extra=extra,
             )  # fmt: skip
             folds.append({"test_users": held})
-        norm = fit_normalizer(train_ts)
+        norm = model.normalizer if model is not None else fit_normalizer(train_ts)
         test_desc: dict[str, Any] = {"cross_validation": cv, "folds": folds}
     else:
         test_ts = load_takes(test, signs, keep_spins=keep_spins)
-        overlap = set(train_ts.users) & set(test_ts.users)
-        if overlap and any(Path(p).resolve() in _resolved(test) for p in train):
-            say(f"warning: the same files train and test (people {sorted(overlap)})")
+        if not test_ts.takes:
+            raise ValueError(f"no test takes ({signs} signs) under {', '.join(map(str, test))}")
+        check_takes(test_ts, "test")
+        if train_ts is not None:
+            overlap = set(train_ts.users) & set(test_ts.users)
+            if overlap and any(Path(p).resolve() in _resolved(test) for p in train):
+                say(f"warning: the same files train and test (people {sorted(overlap)})")
+        if model is not None:
+            seen = set(people_seen(model)) & set(test_ts.users)
+            if seen:
+                say(f"warning: the model saw test people {sorted(seen)}: in-sample numbers")
         norm = _one_fold(
-            train_ts, test_ts, horizons, predictors, steps, accs, timing, seed, say, save_models
-        )
+            train_ts, test_ts, horizons, predictors, steps, accs, timing, seed, say,
+            save_models, model=model, extra=extra,
+        )  # fmt: skip
         test_desc = test_ts.describe()
     results = [
         accs[(name, k)].result(name, 20 * k)
@@ -231,12 +373,45 @@ def evaluate(
         for name in predictors
         if (name, k) in accs
     ]
-    return {
+    labels: dict[str, str] = extra.get("labels", {})
+    if model is not None:
+        labels["model"] = f"{model_path}: {describe_model(model)}"
+    out: dict[str, Any] = {
         "normalization": norm.to_dict(),
         "results": results,
-        "data": {"signs": signs, "train": train_ts.describe(), "test": test_desc},
+        "labels": labels,
+        "data": {
+            "signs": signs,
+            "train": train_ts.describe() if train_ts is not None else None,
+            "test": test_desc,
+        },
         "timing": {k: round(v, 3) for k, v in timing.items()},
     }
+    if "served" in extra:
+        out["served_counts"] = extra["served"]
+    if model is not None:
+        out["model"] = {
+            "path": str(model_path),
+            "kind": model.kind,
+            "people_seen": people_seen(model),
+            "kept_step": model.provenance.get("kept_step"),
+        }
+    return out
+
+
+def people_seen(model: PredictorModel) -> list[str]:
+    prov = model.provenance
+    users = prov.get("users") or [*prov.get("fit_users", []), *prov.get("validation_users", [])]
+    return sorted(str(u) for u in users)
+
+
+def _load_model(path: Path) -> PredictorModel:
+    if not Path(path).is_file():
+        raise ValueError(f"no such model file: {path}")
+    try:
+        return PredictorModel.load(Path(path))
+    except Exception as exc:  # a torch or format error: say which file
+        raise ValueError(f"{path}: not a predictor model file ({exc})") from None
 
 
 def _resolved(paths: Iterable[Path | str]) -> set[Path]:
@@ -256,6 +431,9 @@ def table2(report: Mapping[str, Any]) -> str:
         head = f"{'Metric':<14}" + "".join(f"{n:>18}" for n in names)
         head += f"{'paper (DDPG)':>14}" if paper else ""
         lines.append(f"Table 2 — horizon {h} ms (n = {rows[0]['n']}), MSE (normalized)")
+        for name, label in report.get("labels", {}).items():
+            if name in names:
+                lines.append(f"  {name}: {label}")
         lines.append(head)
         for key, label in ROW_NAMES.items():
             line = f"{label:<14}" + "".join(f"{r['mse'][key]:>18.6f}" for r in rows)

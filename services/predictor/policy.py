@@ -56,6 +56,9 @@ class DDPGConfig:
     # improved form only: epochs of critic pre-training on actions around the pre-trained
     # actor (σ = 0.3) with their rewards, known in hindsight because the truth is known
     critic_pretrain_epochs: int = 3
+    # improved form only: keep the actor that scored best on validation people (False keeps
+    # the actor after the last DDPG step: the ablation uses it to show what the steps do)
+    keep_best: bool = True
 
 
 class _WarmDDPG(DDPG):
@@ -352,9 +355,11 @@ def train_ddpg(
         prov["critic_pretrain_loss"] = [round(v, 6) for v in losses]
     keep = _KeepBest(agent, model, val, cfg.steps // 20)
     agent.learn(total_timesteps=cfg.steps, callback=keep)
-    keep.restore()
+    if cfg.keep_best:
+        keep.restore()
     prov["validation_mse"] = [[int(t), round(v, 8)] for t, v in keep.history]
-    prov["kept_step"] = keep.best_step
+    prov["kept_step"] = keep.best_step if cfg.keep_best else cfg.steps
+    prov["pretrained"] = bool(cfg.pretrain_epochs)
     model.actors[0], model.critics[0] = _extract(agent)
     _report(progress, kind, 0, cfg.steps, time.perf_counter() - t0)
     prov.update({"gamma": gamma, "ridge_alpha": {str(k): a for k, a in alphas.items()}})
