@@ -124,3 +124,21 @@ def train(
         raise typer.Exit(2) from None
     model.save(out)
     typer.echo(f"wrote {out} ({out.stat().st_size // 1024} KiB)")
+
+
+@app.command()
+def synthetic(
+    out: Annotated[Path, typer.Option(help="folder to write the synthetic takes in")],
+    people: int = 5,
+    takes: int = 20,
+    samples: int = 250,
+    noise_deg: float = 0.05,
+    seed: int = 0,
+) -> None:
+    """Write synthetic smooth hand motion (not a recording: a generalization test)."""
+    from services.predictor.synthetic import generate
+
+    files = generate(
+        out, people=people, takes=takes, samples=samples, noise_deg=noise_deg, seed=seed
+    )
+    typer.echo(f"wrote {len(files)} synthetic takes under {out}")

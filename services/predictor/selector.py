@@ -76,12 +76,14 @@ class Selector:
 
     `halflife` (samples) sets how far back the errors count; a candidate replaces the served
     one only when its recent error is below (1 − `margin`) of the served one's. Until
-    `warmup` truths have been scored the `prior` candidate (the learned model when present) is
-    served: it is the best on average on the data it was trained for. With `blend` > 0 the
+    `warmup` truths have been scored the `prior` candidate is served (default: the first, hold:
+    before any evidence, the simple thing; a learned model far off on a new glove would
+    otherwise cost more in its first predictions than it gains later). With `blend` > 0 the
     candidates whose recent error is within `blend_within` × the best are averaged with
     weights ∝ error^−blend (two near-equal predictors with different errors average out
-    some of them); blend = 2, within 1.2 were chosen on the validation people 013–015
-    (20 and 100 ms), never on the test people.
+    some of them). blend = 2, within 1.2, warmup 1 and hold first were chosen on the glove's
+    validation people 013–015 and on synthetic motion of seed 1 (20 and 100 ms), never on the
+    test people or the reported synthetic seed.
     """
 
     def __init__(
@@ -91,7 +93,7 @@ class Selector:
         prior: str | None = None,
         halflife: float = 25.0,
         margin: float = 0.1,
-        warmup: int = 5,
+        warmup: int = 1,
         blend: float = 2.0,
         blend_within: float = 1.2,
         max_gloves: int = 100_000,
@@ -117,6 +119,9 @@ class Selector:
             st = per[k] = _State(np.zeros(len(self.names)), chosen=self.prior)
         return st
 
+    def __contains__(self, glove: object) -> bool:
+        return glove in self._state
+
     def forget(self, glove: str) -> None:
         self._state.pop(glove, None)
 
@@ -128,51 +133,84 @@ class Selector:
 
     def observe(self, glove: str, seq: int, truth: F64) -> None:
         """The true (normalized) hand of sample `seq` arrived: score what predicted it."""
-        for st in self._state.get(glove, {}).values():
-            if not st.pending:
-                continue
-            preds = st.pending.pop(seq, None)
-            if len(st.pending) > 64 or (st.pending and min(st.pending) < seq):
-                # targets the stream skipped (gaps, drops): never scored
-                st.pending = {s: p for s, p in st.pending.items() if s > seq}
-            if preds is None:
-                continue
-            e = np.mean((preds - truth[None, :]) ** 2, axis=1)
-            st.err = self.decay * st.err + (1.0 - self.decay) * e
-            st.seen += 1
-            self._update_choice(st)
+        self.observe_batch([glove], [seq], truth[None, :])
 
-    def _update_choice(self, st: _State) -> None:
-        if st.seen < self.warmup:
+    def observe_batch(self, gloves: Sequence[str], seqs: Sequence[int], truths: F64) -> None:
+        """Several true samples (N, 7) at once (one glove may appear several times, in seq
+        order): every candidate aimed at them is scored, the choices updated."""
+        hit: list[_State] = []
+        preds: list[F64] = []
+        rows: list[int] = []
+        for i, (glove, seq) in enumerate(zip(gloves, seqs, strict=True)):
+            for st in self._state.get(glove, {}).values():
+                if not st.pending:
+                    continue
+                got = st.pending.pop(seq, None)
+                if st.pending and (len(st.pending) > 64 or next(iter(st.pending)) < seq):
+                    # targets the stream skipped (gaps, drops): never scored
+                    st.pending = {s: p for s, p in st.pending.items() if s > seq}
+                if got is not None:
+                    hit.append(st)
+                    preds.append(got)
+                    rows.append(i)
+        if not hit:
             return
-        best = int(np.argmin(st.err))
-        if st.err[best] < (1.0 - self.margin) * st.err[st.chosen]:
-            st.chosen = best
+        e = np.mean((np.stack(preds) - truths[rows][:, None, :]) ** 2, axis=2)  # (M, C)
+        if len({id(st) for st in hit}) < len(hit):  # a glove twice in one batch: in order
+            for st, row in zip(hit, e, strict=True):
+                self._update([st], row[None, :])
+            return
+        self._update(hit, e)
+
+    def _update(self, states: Sequence[_State], e: F64) -> None:
+        old = np.stack([st.err for st in states])
+        new = self.decay * old + (1.0 - self.decay) * e
+        chosen = np.array([st.chosen for st in states])
+        best = np.argmin(new, axis=1)
+        rows = np.arange(len(states))
+        switch = new[rows, best] < (1.0 - self.margin) * new[rows, chosen]
+        for st, row, b, sw in zip(states, new, best.tolist(), switch.tolist(), strict=True):
+            st.err = row
+            st.seen += 1
+            if sw and st.seen >= self.warmup:
+                st.chosen = b
 
     def choose(self, glove: str, k: int) -> int:
         return self._get(glove, k).chosen
 
-    def remember(self, glove: str, seq: int, k: int, candidates: F64) -> None:
-        """Candidates (C, 7) made from the window ending at `seq`, aimed at seq + k."""
-        self._get(glove, k).pending[seq + k] = candidates
-
     def serve(self, glove: str, seq: int, k: int, candidates: F64) -> tuple[str, F64]:
-        """Remember the candidates and return what to serve: its name and the hand. The name is
-        a candidate's, or "blend" when several recent near-best ones are weighted together."""
-        self.remember(glove, seq, k, candidates)
-        st = self._get(glove, k)
-        if self.blend > 0 and st.seen >= self.warmup:
-            w = self.weights(st)
-            if np.count_nonzero(w) > 1:
-                return BLEND, np.asarray(w @ candidates, np.float64)
-        return self.names[st.chosen], candidates[st.chosen]
+        """Remember the candidates (C, 7) made from the window ending at `seq` (aimed at
+        seq + k) and return what to serve: a candidate's name, or "blend" when several recent
+        near-best ones are weighted together, and the hand."""
+        names, hands = self.serve_batch([glove], [seq], k, candidates[:, None, :])
+        return names[0], hands[0]
 
-    def weights(self, st: _State) -> F64:
-        """Blend weights ∝ error^−blend over the candidates within 2× of the best."""
-        e = np.maximum(st.err, 1e-12)
-        w = np.where(e <= self.blend_within * e.min(), e ** (-self.blend), 0.0)
-        out: F64 = w / w.sum()
-        return out
+    def serve_batch(
+        self, gloves: Sequence[str], seqs: Sequence[int], k: int, candidates: F64
+    ) -> tuple[list[str], F64]:
+        """Candidates (C, N, 7) for N gloves at horizon k → served names and hands (N, 7)."""
+        states = [self._get(g, k) for g in gloves]
+        per_glove = np.transpose(candidates, (1, 0, 2))  # (N, C, 7)
+        for st, seq, c in zip(states, seqs, per_glove, strict=True):
+            st.pending[seq + k] = c
+        chosen = np.array([st.chosen for st in states])
+        hands: F64 = per_glove[np.arange(len(states)), chosen].copy()
+        names = [self.names[c] for c in chosen]
+        if self.blend > 0:
+            ready = np.array([st.seen >= self.warmup for st in states])
+            if ready.any():
+                err = np.maximum(np.stack([st.err for st in states]), 1e-12)  # (N, C)
+                w = np.where(
+                    err <= self.blend_within * err.min(axis=1, keepdims=True),
+                    err ** (-self.blend),
+                    0.0,
+                )
+                w /= w.sum(axis=1, keepdims=True)
+                mixed = (w > 0).sum(axis=1) > 1
+                use = ready & mixed
+                hands[use] = np.einsum("nc,ncj->nj", w[use], per_glove[use])
+                names = [BLEND if u else n for u, n in zip(use, names, strict=True)]
+        return names, hands
 
     def recent_error(self, glove: str, k: int) -> F64:
         return self._get(glove, k).err.copy()

@@ -21,6 +21,35 @@ from shared.handmath import MinMaxNormalizer
 F64 = npt.NDArray[np.float64]
 
 
+def replay_take(
+    sel: Selector,
+    bank: CandidateBank,
+    norm: MinMaxNormalizer,
+    glove: str,
+    angles: F64,
+    k: int,
+    w: int = WINDOW,
+) -> tuple[F64, list[str]]:
+    """One continuous stream (degrees, continuous roll) as the service sees it: served hands
+    (normalized) from every full window with a target inside the stream, and their names."""
+    idx = window_positions(len(angles), k, w)
+    out = np.empty((len(idx), angles.shape[1]))
+    names: list[str] = []
+    if not len(idx):
+        return out, names
+    win = angles[idx[:, None] + np.arange(-w + 1, 1)[None, :]]
+    cand = norm.transform(candidates_deg(bank, norm, win, k))  # (C, N, 7)
+    truth = norm.transform(angles)
+    sel.reset_pending(glove)  # a new stream: the window starts over
+    for p in range(w - 1, len(angles)):
+        sel.observe(glove, p, truth[p])
+        j = p - (w - 1)
+        if j < len(idx):
+            name, out[j] = sel.serve(glove, p, k, cand[:, j])
+            names.append(name)
+    return out, names
+
+
 def replay_served(
     ts: TakeSet,
     norm: MinMaxNormalizer,
@@ -30,28 +59,17 @@ def replay_served(
     w: int = WINDOW,
 ) -> tuple[F64, F64, Counter[str]]:
     """Served predictions and their targets (normalized, in window order), and how often each
-    candidate was served."""
-    sel = selector or Selector(bank.names, prior="learned")
+    candidate (or a blend) was served."""
+    sel = selector or Selector(bank.names)
     preds, ys = [], []
     served: Counter[str] = Counter()
     for take, a in zip(ts.takes, ts.angles, strict=True):
-        idx = window_positions(len(a), k, w)
-        if not len(idx):
+        out, names = replay_take(sel, bank, norm, take.user, a, k, w)
+        if not names:
             continue
-        glove = take.user
-        win = a[idx[:, None] + np.arange(-w + 1, 1)[None, :]]
-        cand = norm.transform(candidates_deg(bank, norm, win, k))  # (C, N, 7)
-        truth = norm.transform(a)
-        sel.reset_pending(glove)
-        out = np.empty((len(idx), a.shape[1]))
-        for p in range(w - 1, len(a)):
-            sel.observe(glove, p, truth[p])
-            j = p - (w - 1)
-            if j < len(idx):
-                name, out[j] = sel.serve(glove, p, k, cand[:, j])
-                served[name] += 1
+        served.update(names)
         preds.append(out)
-        ys.append(truth[idx + k])
+        ys.append(norm.transform(a)[window_positions(len(a), k, w) + k])
     if not preds:
         return np.zeros((0, 7)), np.zeros((0, 7)), served
     return np.concatenate(preds), np.concatenate(ys), served

@@ -17,10 +17,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from services.predictor import metrics as pm
-from services.predictor.engine import ModelBook, predict_deg, to_message_range
+from services.predictor.engine import ModelBook, candidates_deg, to_message_range
 from services.predictor.horizon import shard_of, steps_for
 from services.predictor.model import PredictorModel
 from services.predictor.online import OnlineAdapter
+from services.predictor.selector import CandidateBank, Selector, bank_for_model
 from services.predictor.settings import PredictorSettings
 from services.predictor.window import GloveWindow, Push
 from shared.logs import event
@@ -56,8 +57,22 @@ class Predictor:
             settings.horizon_ms if settings.horizon_ms is not None else settings.default_horizon_ms
         )
         self._first_pending_ns = 0
+        # per model: its candidates and the selector that scores them per glove and horizon
+        self._banks: dict[int, tuple[CandidateBank, Selector]] = {}
+        self._truths: dict[str, list[tuple[int, np.ndarray]]] = {}  # glove → (seq, degrees)
         self.online = OnlineAdapter(book.default, settings, self.name) if settings.online else None
         pm.HORIZON.labels(self.name).set(self.horizon_ms)
+
+    def bank(self, model: PredictorModel) -> tuple[CandidateBank, Selector]:
+        got = self._banks.get(id(model))
+        if got is None:
+            bank = bank_for_model(model)
+            sel = Selector(bank.names, max_gloves=self.settings.max_gloves)
+            got = self._banks[id(model)] = (bank, sel)
+        return got
+
+    def selector_for(self, model: PredictorModel) -> Selector:
+        return self.bank(model)[1]
 
     def register(self) -> None:
         self.bus.subscribe(GLOVE_SAMPLE, self.on_sample)
@@ -103,6 +118,12 @@ class Predictor:
                 seq=sample.seq,
                 why=outcome.value,
             )
+        if outcome is Push.APPENDED:
+            # scored in hindsight with the next batch (every sample, coalesced or not)
+            self._truths.setdefault(glove, []).append((sample.seq, win.newest()))
+        else:
+            self._truths.pop(glove, None)
+            self.bank(self.book.for_user(sample.user))[1].reset_pending(glove)
         if self.online is not None:
             self.online.observe(glove, win)
         if glove in self.pending:
@@ -125,6 +146,9 @@ class Predictor:
         if now - seen < 30_000_000_000:
             return False
         self.windows.pop(glove, None)
+        self._truths.pop(glove, None)
+        for _, sel in self._banks.values():
+            sel.forget(glove)
         self._seen.pop(glove, None)
         self.pending.pop(glove, None)
         return True
@@ -139,6 +163,7 @@ class Predictor:
     def predict_pending(self) -> list[tuple[str, Prediction]]:
         """Predict every pending glove (batched per model); returns what to publish."""
         batch, self.pending = self.pending, {}
+        truths, self._truths = self._truths, {}
         groups: dict[int, tuple[PredictorModel, list[str]]] = {}
         out: list[tuple[str, Prediction]] = []
         for glove, item in batch.items():
@@ -151,13 +176,25 @@ class Predictor:
         for model, gloves in groups.values():
             k = steps_for(self.horizon_ms, model.horizons)
             wins = np.stack([self.windows[g].array() for g in gloves])
+            bank, sel = self.bank(model)
+            norm = model.normalizer
             t0 = time.perf_counter()
-            hands = predict_deg(model, wins, k)
+            seen = [(g, q, a) for g in gloves for q, a in truths.get(g, ())]
+            if seen:
+                sel.observe_batch(
+                    [g for g, _, _ in seen],
+                    [q for _, q, _ in seen],
+                    norm.transform(np.stack([a for _, _, a in seen])),
+                )
+            cands = norm.transform(candidates_deg(bank, norm, wins, k))  # (C, N, 7)
+            names, served = sel.serve_batch(gloves, [batch[g].sample.seq for g in gloves], k, cands)
+            hands = norm.inverse(served)
             pm.INFERENCE.labels(self.name).observe((time.perf_counter() - t0) / len(gloves))
             if self.online is not None and model is self.book.default:
                 self.online.predicted(gloves, [self.windows[g] for g in gloves], k)
-            for glove, hand in zip(gloves, hands, strict=True):
-                out.append((glove, self._prediction(batch[glove], k, hand[None, :], model.name)[0]))
+            for glove, hand, name in zip(gloves, hands, names, strict=True):
+                label = model.name if name == "learned" else name
+                out.append((glove, self._prediction(batch[glove], k, hand[None, :], label)[0]))
         return out
 
     def _prediction(self, item: _Pending, k: int, hand: np.ndarray, name: str) -> list[Prediction]:

@@ -31,6 +31,7 @@ from tests.predictor.conftest import FIXTURE
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
 TAKE = read_take(FIXTURE / "001" / "hello_seg00.csv").angles
+SERVED = {"ddpg", "blend", "hold", "constant_velocity", "kalman", "ridge"}
 
 
 class Inbox:
@@ -96,7 +97,8 @@ async def test_predictions_carry_horizon_target_hops_and_follow_the_probe(
         await inbox.wait(25)
         first, last = inbox.items[0], inbox.items[-1]
         assert first.predictor == "hold" and first.horizon_ms == 0.0  # window not full yet
-        assert last.predictor == "ddpg" and last.seq == 24
+        # a full window: whatever the selector serves (the model's name for the model itself)
+        assert last.predictor in SERVED and last.seq == 24 and last.horizon_ms == 20.0
         assert last.horizon_ms == 20.0  # default until the probe speaks
         assert last.t_target_ns == last.t_sense_ns + 20_000_000
         assert [h.service for h in last.hops] == ["glove_ingest", "predictor"]
@@ -114,12 +116,12 @@ async def test_predictions_carry_horizon_target_hops_and_follow_the_probe(
         newest = inbox.items[-1]
         assert newest.horizon_ms == 80.0  # 70.7 ms → 4 whole samples
         assert newest.t_target_ns == newest.t_sense_ns + 80_000_000
-        # the published hand is what the model makes of the same window
-        win = p.windows["g1"].array()
-        from services.predictor.engine import predict_deg
+        # a horizon with no scored prediction yet serves the simple thing: the newest sample
+        from services.predictor.engine import to_message_range
 
-        expect = predict_deg(p.book.default, win[None], 4)[0]
-        assert np.allclose(newest.hand.as_array(), expect, atol=1e-6)
+        win = p.windows["g1"].array()
+        assert newest.predictor == "hold"
+        assert np.allclose(newest.hand.as_array(), to_message_range(win[-1:])[0], atol=1e-6)
     finally:
         await stop(task)
 
@@ -162,7 +164,7 @@ async def test_per_user_model_is_used_when_present(
     m.save(users / "alice.pt")
     inbox = Inbox()
     await make_bus("watch", setup=lambda b: b.subscribe(GLOVE_PREDICTED, inbox, observe=True))
-    _, task = await start_predictor(make_bus, tiny_model_path, models_dir=users)
+    p, task = await start_predictor(make_bus, tiny_model_path, models_dir=users)
     pub = await make_bus("ingest", user="glove_ingest")
     try:
         for seq in range(21):
@@ -170,8 +172,12 @@ async def test_per_user_model_is_used_when_present(
             await pub.publish(GLOVE_SAMPLE, sample("gb", seq, user="bob"), glove="gb")
             await asyncio.sleep(0.005)
         await inbox.wait(42)
-        names = {(x.glove, x.predictor) for x in inbox.items if x.seq == 20}
-        assert names == {("ga", "ddpg-alice"), ("gb", "ddpg")}
+        assert {x.glove for x in inbox.items if x.seq == 20} == {"ga", "gb"}
+        alice = p.book.for_user("alice")
+        assert alice.name == "ddpg-alice" and alice is not p.book.default
+        # each glove's candidates came from its user's model (scored by that model's selector)
+        assert "ga" in p.selector_for(alice) and "ga" not in p.selector_for(p.book.default)
+        assert "gb" in p.selector_for(p.book.default)
     finally:
         await stop(task)
 
@@ -236,7 +242,7 @@ async def test_two_shard_processes_split_gloves_none_lost_or_doubled(
         assert len(pairs) >= n * len(gloves) // 2
         last = [m for m in inbox.items if m.seq == n - 1]
         assert len(last) == len(gloves)
-        assert all(m.predictor == "ddpg" and m.horizon_ms == 40.0 for m in last)
+        assert all(m.predictor in SERVED and m.horizon_ms == 40.0 for m in last)
     finally:
         for proc in procs:
             proc.send_signal(signal.SIGTERM)
