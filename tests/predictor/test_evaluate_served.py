@@ -89,7 +89,7 @@ def test_evaluate_refuses_a_one_row_take(tiny_model_path: Path, tmp_path: Path) 
 
 
 class _Bus:
-    identity, instance = "predictor", "main"
+    identity, instance = "predictor-served-test", "main"
 
 
 async def test_the_service_publishes_what_served_scores(tiny_model_path: Path) -> None:

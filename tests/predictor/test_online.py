@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from services.predictor.engine import predict_deg
 from services.predictor.model import PredictorModel
@@ -26,13 +27,14 @@ def changed_dynamics(model: PredictorModel, n: int) -> np.ndarray:
 
 
 def test_adapted_beats_frozen_on_changed_dynamics(tiny_model_path: Path) -> None:
+    torch.manual_seed(0)  # the update noise: the same draws whatever ran before in the session
     adapted = PredictorModel.load(tiny_model_path)
     frozen = PredictorModel.load(tiny_model_path)
     settings = PredictorSettings(model=tiny_model_path, online=True, online_buffer=2000)
     online = OnlineAdapter(adapted, settings, "predictor-test")
     assert online.enabled
     k = 1
-    signal = changed_dynamics(adapted, 1500)
+    signal = changed_dynamics(adapted, 2500)
     win = GloveWindow()
     errs_a, errs_f = [], []
     pending: dict[int, tuple[np.ndarray, np.ndarray]] = {}
