@@ -49,35 +49,49 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=20_000)
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--out", type=Path, default=Path("/tmp/pred/ablation"))
+    ap.add_argument("--signs", default="dynamic", help="signs to train on (scored on dynamic)")
+    ap.add_argument("--pretrain-epochs", type=int, default=DDPGConfig.pretrain_epochs)
+    ap.add_argument("--pretrain-windows", type=int, default=DDPGConfig.pretrain_windows)
     args = ap.parse_args()
     torch.set_num_threads(1)
     tr = [args.data / u for u in args.train_users.split(",")]
     te = [args.data / u for u in args.test_users.split(",")]
-    train_ts, test_ts = load_takes(tr, "dynamic"), load_takes(te, "dynamic")
+    train_ts, test_ts = load_takes(tr, args.signs), load_takes(te, "dynamic")
     norm = fit_normalizer(train_ts)
     fit_u, val_u = split_validation(train_ts.users)
     horizons = [1, 2, 3, 4, 5]
     tw = {k: make_windows(train_ts.subset(fit_u), norm, k) for k in horizons}
     vw = {k: make_windows(train_ts.subset(val_u), norm, k) for k in horizons}
+    val_dyn = load_takes([args.data / u for u in val_u], "dynamic")
+    vdw = {k: make_windows(val_dyn, norm, k) for k in horizons}
     sw = {k: make_windows(test_ts, norm, k) for k in horizons}
     hold = {k: float(np.mean((Hold().predict(sw[k].x, k) - sw[k].y) ** 2)) for k in horizons}
     rows: list[dict[str, object]] = []
     args.out.mkdir(parents=True, exist_ok=True)
     for name in args.variants.split(","):
-        cfg = replace(DDPGConfig(steps=args.steps), **VARIANTS[name])  # type: ignore[arg-type]
+        base = DDPGConfig(
+            steps=args.steps,
+            pretrain_epochs=args.pretrain_epochs,
+            pretrain_windows=args.pretrain_windows,
+        )
+        cfg = replace(base, **VARIANTS[name])  # type: ignore[arg-type]
         t0 = time.perf_counter()
         model = train_ddpg("ddpg", tw, vw, norm, phys_bounds_norm(norm), cfg)
         secs = time.perf_counter() - t0
         model.provenance.update(
-            {"fit_users": fit_u, "validation_users": val_u, "signs": "dynamic", "variant": name}
+            {"fit_users": fit_u, "validation_users": val_u, "signs": args.signs, "variant": name}
         )
         model.save(args.out / f"{name}.pt")
         mse = {k: float(np.mean((model.predict(sw[k].x, k) - sw[k].y) ** 2)) for k in horizons}
+        val = {k: float(np.mean((model.predict(vdw[k].x, k) - vdw[k].y) ** 2)) for k in horizons}
         row = {
             "variant": name,
             "steps": cfg.steps,
             "kept_step": model.provenance.get("kept_step"),
             "train_s": round(secs, 1),
+            "signs": args.signs,
+            "pretrain": [cfg.pretrain_epochs, cfg.pretrain_windows],
+            "val_mse": {20 * k: v for k, v in val.items()},
             "mse": {20 * k: v for k, v in mse.items()},
             "vs_hold": {20 * k: v / hold[k] for k, v in mse.items()},
         }

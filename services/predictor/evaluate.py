@@ -85,13 +85,15 @@ class DDPGPredictor:
         self.steps = steps
         self.seed = seed
         self.model: Any = None
+        self.say: Callable[[str], None] | None = None  # set: a progress bar while training
 
     def fit(self, train: Mapping[int, Windows], val: Mapping[int, Windows]) -> None:
         from services.predictor.policy import DDPGConfig, train_ddpg
 
         cfg = DDPGConfig(steps=self.steps, seed=self.seed)
         kind: Kind = "ddpg" if self.kind == "ddpg" else "ddpg_paper"
-        self.model = train_ddpg(kind, train, val, self.norm, phys_bounds_norm(self.norm), cfg)
+        bounds = phys_bounds_norm(self.norm)
+        self.model = train_ddpg(kind, train, val, self.norm, bounds, cfg, progress=self.say)
 
     def predict(self, x: Arr, k: int) -> F64:
         out: F64 = self.model.predict(x, k)
@@ -223,6 +225,8 @@ def _one_fold(
                     f"only {', '.join(MODEL_ONLY)} can be scored"
                 )
             pred = make_predictor(name, norm, steps, seed)
+            if isinstance(pred, DDPGPredictor):
+                pred.say = say
         t0 = time.perf_counter()
         pred.fit(train_w, val_w)
         timing[f"{name}.fit_s"] = timing.get(f"{name}.fit_s", 0.0) + time.perf_counter() - t0

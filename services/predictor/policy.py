@@ -28,6 +28,7 @@ from services.predictor.baselines import Linear, ridge_features
 from services.predictor.data import Windows
 from services.predictor.env import HandMotionEnv
 from services.predictor.model import NET_ARCH, Kind, PredictorModel, ResidualParts, mlp
+from services.predictor.progress import Progress
 from shared.handmath import MinMaxNormalizer
 from shared.logs import event
 
@@ -94,6 +95,20 @@ def _sb3(env: HandMotionEnv, cfg: DDPGConfig, gamma: float, *, warm: bool = Fals
         agent.actor_warmup_steps = int(cfg.actor_warmup * cfg.steps)
         agent.actor_lr = cfg.actor_lr
     return agent
+
+
+class _Tick(BaseCallback):
+    """Moves a progress bar every `every` steps."""
+
+    def __init__(self, bar: Progress | None, every: int) -> None:
+        super().__init__()
+        self.bar = bar
+        self.every = max(1, every)
+
+    def _on_step(self) -> bool:
+        if self.bar is not None and self.num_timesteps % self.every == 0:
+            self.bar.update(self.every)
+        return True
 
 
 class _KeepBest(BaseCallback):
@@ -331,7 +346,8 @@ def train_ddpg(
             t0 = time.perf_counter()
             env = HandMotionEnv(train, model, [k])
             agent = _sb3(env, cfg, gamma)
-            agent.learn(total_timesteps=cfg.steps)
+            bar = Progress(cfg.steps, f"ddpg_paper {20 * k} ms") if progress else None
+            agent.learn(total_timesteps=cfg.steps, callback=_Tick(bar, cfg.steps // 100))
             model.actors[k], model.critics[k] = _extract(agent)
             _report(progress, kind, k, cfg.steps, time.perf_counter() - t0)
         prov["gamma"] = gamma
@@ -354,7 +370,8 @@ def train_ddpg(
         losses = _pretrain_critic(agent, model, train, cfg)
         prov["critic_pretrain_loss"] = [round(v, 6) for v in losses]
     keep = _KeepBest(agent, model, val, cfg.steps // 20)
-    agent.learn(total_timesteps=cfg.steps, callback=keep)
+    bar = Progress(cfg.steps, "ddpg") if progress else None
+    agent.learn(total_timesteps=cfg.steps, callback=[keep, _Tick(bar, cfg.steps // 100)])
     if cfg.keep_best:
         keep.restore()
     prov["validation_mse"] = [[int(t), round(v, 8)] for t, v in keep.history]
