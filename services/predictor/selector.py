@@ -10,6 +10,7 @@ recent error, with hysteresis so that noise does not make it flap. The service a
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -42,8 +43,19 @@ class CandidateBank:
         return self.names.index(name)
 
 
+@functools.cache
+def _kalman_coef(w: int, j: int, k: int) -> F64:
+    """With fixed q/r the filter's gains do not depend on the data and its estimate is linear
+    in the window (no offset): its weights per lag and joint, from the unit windows."""
+    basis = np.repeat(np.eye(w)[:, :, None], j, axis=2)  # (w windows, w lags, j)
+    coef: F64 = kalman_cv(basis, k, np.full(j, KALMAN_RATIO))  # (w, j)
+    return coef
+
+
 def _kalman(x: npt.NDArray[np.floating], k: int) -> F64:
-    return kalman_cv(x, k, np.full(x.shape[2], KALMAN_RATIO))
+    """`kalman_cv` at q/r = KALMAN_RATIO as one weighted sum (the loop costs ~0.3 ms/call)."""
+    out: F64 = np.einsum("ntj,tj->nj", np.asarray(x, np.float64), _kalman_coef(*x.shape[1:], k))
+    return out
 
 
 def bank_for_model(model: PredictorModel | None) -> CandidateBank:

@@ -61,3 +61,12 @@ def test_switches_to_constant_velocity_on_a_ramp_and_back_on_the_glove(
     assert served[-1] == "constant_velocity"  # exact on a ramp: nothing else is blended in
     play(list(glove.angles[5:]))
     assert chosen() == "learned"
+
+
+def test_the_served_kalman_is_the_filter_itself() -> None:
+    from services.predictor.baselines import kalman_cv
+    from services.predictor.selector import KALMAN_RATIO, _kalman
+
+    x = np.random.default_rng(0).normal(size=(50, 20, 7)).cumsum(axis=1)
+    for k in (1, 5):
+        assert np.allclose(_kalman(x, k), kalman_cv(x, k, np.full(7, KALMAN_RATIO)), atol=1e-9)
