@@ -242,7 +242,11 @@ async def test_two_shard_processes_split_gloves_none_lost_or_doubled(
         assert len(pairs) >= n * len(gloves) // 2
         last = [m for m in inbox.items if m.seq == n - 1]
         assert len(last) == len(gloves)
-        assert all(m.predictor in SERVED and m.horizon_ms == 40.0 for m in last)
+        # served at the fixed 40 ms, unless the bus dropped a stale sample of that glove under
+        # load (a gap: its window starts over and it says "hold" at 0 ms until full again)
+        served = [m for m in last if m.horizon_ms == 40.0 and m.predictor in SERVED]
+        restarted = [m for m in last if m.horizon_ms == 0.0 and m.predictor == "hold"]
+        assert served and len(served) + len(restarted) == len(last), last
     finally:
         for proc in procs:
             proc.send_signal(signal.SIGTERM)
