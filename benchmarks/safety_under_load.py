@@ -262,6 +262,7 @@ async def restarts(broker: MosquittoBroker, tmp: Path, trials: int) -> None:
             stack.procs["arm_commander"].kill()
             stack.procs["arm_commander"].wait()
             broker.start()
+            t_restart = now_ns()
             start_arm(stack)
             watch = Watch()
             w = bus_for(broker, "watch2", "greentwin_admin")
@@ -269,10 +270,18 @@ async def restarts(broker: MosquittoBroker, tmp: Path, trials: int) -> None:
             async with w, bus_for(broker, "op", "operator") as op:
                 await w.wait_connected(15)
                 t = await watch.status_after(0, "estop", 15.0)
-                ok = t is not None and all(s.status == "estop" for _, s in watch.states[-3:])
+                await asyncio.sleep(1.0)
+                # What the restarted commander said (the broker may also hand out an older
+                # retained state from its last save): estop from its first word on.
+                said = [s.status for _, s in watch.states if s.t_ns > t_restart]
+                ok = t is not None and bool(said) and all(x == "estop" for x in said)
                 held += ok
                 if not ok:
-                    print("restart: states", [(s.status, s.detail[:40]) for _, s in watch.states[-3:]], flush=True)
+                    print(
+                        "restart: states",
+                        [(s.status, s.detail[:40]) for _, s in watch.states[-3:]],
+                        flush=True,
+                    )
                 reset = EStop(arm="arm1", engaged=False, by="bench", reason="next", t_ns=now_ns())
                 await op.wait_connected(15)
                 await op.publish(ARM_ESTOP, reset, arm="arm1")

@@ -28,6 +28,7 @@ from services.predictor.baselines import Linear, ridge_features
 from services.predictor.data import Windows
 from services.predictor.env import HandMotionEnv
 from services.predictor.model import NET_ARCH, Kind, PredictorModel, ResidualParts, mlp
+from services.predictor.progress import Progress
 from shared.handmath import MinMaxNormalizer
 from shared.logs import event
 
@@ -56,6 +57,9 @@ class DDPGConfig:
     # improved form only: epochs of critic pre-training on actions around the pre-trained
     # actor (σ = 0.3) with their rewards, known in hindsight because the truth is known
     critic_pretrain_epochs: int = 3
+    # improved form only: keep the actor that scored best on validation people (False keeps
+    # the actor after the last DDPG step: the ablation uses it to show what the steps do)
+    keep_best: bool = True
 
 
 class _WarmDDPG(DDPG):
@@ -92,6 +96,20 @@ def make_agent(env: HandMotionEnv, cfg: DDPGConfig, gamma: float, *, warm: bool 
         agent.actor_warmup_steps = int(cfg.actor_warmup * cfg.steps)
         agent.actor_lr = cfg.actor_lr
     return agent
+
+
+class _Tick(BaseCallback):
+    """Moves a progress bar every `every` steps."""
+
+    def __init__(self, bar: Progress | None, every: int) -> None:
+        super().__init__()
+        self.bar = bar
+        self.every = max(1, every)
+
+    def _on_step(self) -> bool:
+        if self.bar is not None and self.num_timesteps % self.every == 0:
+            self.bar.update(self.every)
+        return True
 
 
 class _KeepBest(BaseCallback):
@@ -330,7 +348,8 @@ def train_ddpg(
             t0 = time.perf_counter()
             env = HandMotionEnv(train, model, [k])
             agent = make_agent(env, cfg, gamma)
-            agent.learn(total_timesteps=cfg.steps)
+            bar = Progress(cfg.steps, f"ddpg_paper {20 * k} ms") if progress else None
+            agent.learn(total_timesteps=cfg.steps, callback=_Tick(bar, cfg.steps // 100))
             model.actors[k], model.critics[k] = extract_networks(agent)
             _report(progress, kind, k, cfg.steps, time.perf_counter() - t0)
         prov["gamma"] = gamma
@@ -353,10 +372,13 @@ def train_ddpg(
         losses = _pretrain_critic(agent, model, train, cfg)
         prov["critic_pretrain_loss"] = [round(v, 6) for v in losses]
     keep = _KeepBest(agent, model, val, cfg.steps // 20)
-    agent.learn(total_timesteps=cfg.steps, callback=keep)
-    keep.restore()
+    bar = Progress(cfg.steps, "ddpg") if progress else None
+    agent.learn(total_timesteps=cfg.steps, callback=[keep, _Tick(bar, cfg.steps // 100)])
+    if cfg.keep_best:
+        keep.restore()
     prov["validation_mse"] = [[int(t), round(v, 8)] for t, v in keep.history]
-    prov["kept_step"] = keep.best_step
+    prov["kept_step"] = keep.best_step if cfg.keep_best else cfg.steps
+    prov["pretrained"] = bool(cfg.pretrain_epochs)
     model.actors[0], model.critics[0] = extract_networks(agent)
     _report(progress, kind, 0, cfg.steps, time.perf_counter() - t0)
     prov.update({"gamma": gamma, "ridge_alpha": {str(k): a for k, a in alphas.items()}})

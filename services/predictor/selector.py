@@ -1,0 +1,228 @@
+"""Never worse than the simple thing: every candidate scored in hindsight, the best one served.
+
+Per glove and horizon, every candidate (hold, constant velocity, Kalman, ridge, the learned
+model) predicts the hand k samples ahead; when the true sample with that seq arrives, each
+candidate's squared error (normalized units, mean over the joints: the evaluation's measure)
+enters an exponentially weighted average. The served prediction is the candidate with the lowest
+recent error, with hysteresis so that noise does not make it flap. The service and
+`greentwin predictor evaluate --predictors served` use this same class (pure logic, no I/O).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from services.predictor.baselines import ConstantVelocity, Hold, kalman_cv
+from services.predictor.model import PredictorModel, residual_base
+
+F64 = npt.NDArray[np.float64]
+PredictFn = Callable[[npt.NDArray[np.floating], int], F64]
+# q/r of the served Kalman filter per joint (normalized units); the evaluation tunes its own
+# `kalman` on training people, the service has no training data, so one fixed moderate value.
+KALMAN_RATIO = 1e-2
+BLEND = "blend"
+
+
+@dataclass(frozen=True)
+class CandidateBank:
+    """Named predictors of normalized windows (N, w, 7) → hands (N, 7), called together."""
+
+    names: tuple[str, ...]
+    fns: tuple[PredictFn, ...]
+
+    def predict(self, x: npt.NDArray[np.floating], k: int) -> F64:
+        """All candidates for a batch: (C, N, 7)."""
+        return np.stack([f(x, k) for f in self.fns])
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+
+@functools.cache
+def _kalman_coef(w: int, j: int, k: int) -> F64:
+    """With fixed q/r the filter's gains do not depend on the data and its estimate is linear
+    in the window (no offset): its weights per lag and joint, from the unit windows."""
+    basis = np.repeat(np.eye(w)[:, :, None], j, axis=2)  # (w windows, w lags, j)
+    coef: F64 = kalman_cv(basis, k, np.full(j, KALMAN_RATIO))  # (w, j)
+    return coef
+
+
+def _kalman(x: npt.NDArray[np.floating], k: int) -> F64:
+    """`kalman_cv` at q/r = KALMAN_RATIO as one weighted sum (the loop costs ~0.3 ms/call)."""
+    out: F64 = np.einsum("ntj,tj->nj", np.asarray(x, np.float64), _kalman_coef(*x.shape[1:], k))
+    return out
+
+
+def bank_for_model(model: PredictorModel | None) -> CandidateBank:
+    """What the service serves from: the simple predictors, the model's ridge base (improved
+    form) and the model itself."""
+    names: list[str] = ["hold", "constant_velocity", "kalman"]
+    fns: list[PredictFn] = [Hold().predict, ConstantVelocity().predict, _kalman]
+    if model is not None:
+        parts = model.residual
+        if parts is not None:
+            names.append("ridge")
+            fns.append(lambda x, k: residual_base(x, k, parts))
+        names.append("learned")
+        fns.append(model.predict)
+    return CandidateBank(tuple(names), tuple(fns))
+
+
+@dataclass
+class _State:
+    """One glove at one horizon."""
+
+    err: F64  # exponentially weighted squared error per candidate
+    seen: int = 0  # truths scored
+    chosen: int = 0
+    pending: dict[int, F64] = field(default_factory=dict)  # target seq → candidates (C, 7)
+
+
+class Selector:
+    """Scores candidates per glove and horizon in hindsight; serves the best recent one.
+
+    `halflife` (samples) sets how far back the errors count; a candidate replaces the served
+    one only when its recent error is below (1 − `margin`) of the served one's. Until
+    `warmup` truths have been scored the `prior` candidate is served (default: the first, hold:
+    before any evidence, the simple thing; a learned model far off on a new glove would
+    otherwise cost more in its first predictions than it gains later). With `blend` > 0 the
+    candidates whose recent error is within `blend_within` × the best are averaged with
+    weights ∝ error^−blend (two near-equal predictors with different errors average out
+    some of them). blend = 2, within 1.2, warmup 1 and hold first were chosen on the glove's
+    validation people 013–015 and on synthetic motion of seed 1 (20 and 100 ms), never on the
+    test people or the reported synthetic seed.
+    """
+
+    def __init__(
+        self,
+        names: Sequence[str],
+        *,
+        prior: str | None = None,
+        halflife: float = 25.0,
+        margin: float = 0.1,
+        warmup: int = 1,
+        blend: float = 2.0,
+        blend_within: float = 1.2,
+        max_gloves: int = 100_000,
+    ) -> None:
+        self.names = tuple(names)
+        self.blend = blend
+        self.blend_within = blend_within
+        self.prior = self.names.index(prior) if prior in self.names else 0
+        self.decay = 0.5 ** (1.0 / halflife)
+        self.margin = margin
+        self.warmup = warmup
+        self.max_gloves = max_gloves
+        self._state: dict[str, dict[int, _State]] = {}
+
+    def _get(self, glove: str, k: int) -> _State:
+        per = self._state.get(glove)
+        if per is None:
+            if len(self._state) >= self.max_gloves:  # bounded: forget the oldest glove
+                self._state.pop(next(iter(self._state)))
+            per = self._state[glove] = {}
+        st = per.get(k)
+        if st is None:
+            st = per[k] = _State(np.zeros(len(self.names)), chosen=self.prior)
+        return st
+
+    def __contains__(self, glove: object) -> bool:
+        return glove in self._state
+
+    def forget(self, glove: str) -> None:
+        self._state.pop(glove, None)
+
+    def reset_pending(self, glove: str) -> None:
+        """The stream restarted (gap, restart, new take): what was aimed at later seqs will
+        never be scored in the same frame; the recent errors stay (same glove)."""
+        for st in self._state.get(glove, {}).values():
+            st.pending.clear()
+
+    def observe(self, glove: str, seq: int, truth: F64) -> None:
+        """The true (normalized) hand of sample `seq` arrived: score what predicted it."""
+        self.observe_batch([glove], [seq], truth[None, :])
+
+    def observe_batch(self, gloves: Sequence[str], seqs: Sequence[int], truths: F64) -> None:
+        """Several true samples (N, 7) at once (one glove may appear several times, in seq
+        order): every candidate aimed at them is scored, the choices updated."""
+        hit: list[_State] = []
+        preds: list[F64] = []
+        rows: list[int] = []
+        for i, (glove, seq) in enumerate(zip(gloves, seqs, strict=True)):
+            for st in self._state.get(glove, {}).values():
+                if not st.pending:
+                    continue
+                got = st.pending.pop(seq, None)
+                if st.pending and (len(st.pending) > 64 or next(iter(st.pending)) < seq):
+                    # targets the stream skipped (gaps, drops): never scored
+                    st.pending = {s: p for s, p in st.pending.items() if s > seq}
+                if got is not None:
+                    hit.append(st)
+                    preds.append(got)
+                    rows.append(i)
+        if not hit:
+            return
+        e = np.mean((np.stack(preds) - truths[rows][:, None, :]) ** 2, axis=2)  # (M, C)
+        if len({id(st) for st in hit}) < len(hit):  # a glove twice in one batch: in order
+            for st, row in zip(hit, e, strict=True):
+                self._update([st], row[None, :])
+            return
+        self._update(hit, e)
+
+    def _update(self, states: Sequence[_State], e: F64) -> None:
+        old = np.stack([st.err for st in states])
+        new = self.decay * old + (1.0 - self.decay) * e
+        chosen = np.array([st.chosen for st in states])
+        best = np.argmin(new, axis=1)
+        rows = np.arange(len(states))
+        switch = new[rows, best] < (1.0 - self.margin) * new[rows, chosen]
+        for st, row, b, sw in zip(states, new, best.tolist(), switch.tolist(), strict=True):
+            st.err = row
+            st.seen += 1
+            if sw and st.seen >= self.warmup:
+                st.chosen = b
+
+    def choose(self, glove: str, k: int) -> int:
+        return self._get(glove, k).chosen
+
+    def serve(self, glove: str, seq: int, k: int, candidates: F64) -> tuple[str, F64]:
+        """Remember the candidates (C, 7) made from the window ending at `seq` (aimed at
+        seq + k) and return what to serve: a candidate's name, or "blend" when several recent
+        near-best ones are weighted together, and the hand."""
+        names, hands = self.serve_batch([glove], [seq], k, candidates[:, None, :])
+        return names[0], hands[0]
+
+    def serve_batch(
+        self, gloves: Sequence[str], seqs: Sequence[int], k: int, candidates: F64
+    ) -> tuple[list[str], F64]:
+        """Candidates (C, N, 7) for N gloves at horizon k → served names and hands (N, 7)."""
+        states = [self._get(g, k) for g in gloves]
+        per_glove = np.transpose(candidates, (1, 0, 2))  # (N, C, 7)
+        for st, seq, c in zip(states, seqs, per_glove, strict=True):
+            st.pending[seq + k] = c
+        chosen = np.array([st.chosen for st in states])
+        hands: F64 = per_glove[np.arange(len(states)), chosen].copy()
+        names = [self.names[c] for c in chosen]
+        if self.blend > 0:
+            ready = np.array([st.seen >= self.warmup for st in states])
+            if ready.any():
+                err = np.maximum(np.stack([st.err for st in states]), 1e-12)  # (N, C)
+                w = np.where(
+                    err <= self.blend_within * err.min(axis=1, keepdims=True),
+                    err ** (-self.blend),
+                    0.0,
+                )
+                w /= w.sum(axis=1, keepdims=True)
+                mixed = (w > 0).sum(axis=1) > 1
+                use = ready & mixed
+                hands[use] = np.einsum("nc,ncj->nj", w[use], per_glove[use])
+                names = [BLEND if u else n for u, n in zip(use, names, strict=True)]
+        return names, hands
+
+    def recent_error(self, glove: str, k: int) -> F64:
+        return self._get(glove, k).err.copy()
