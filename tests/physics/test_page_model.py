@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from services.stack.browser import HEADLESS_ARGS, chromium_binary
-from services.twin_state.api import WEB_DIR
 from shared.armmodel.model import QposMap
 from shared.armmodel.scene import default_scene
 from shared.armmodel.world import build_world
@@ -18,18 +17,14 @@ from shared.schemas import ArmCollision, ArmJoints, ArmState, now_ns
 from shared.topics import ARM_STATE
 from tests.conftest import BusFactory
 from tests.twin.conftest import VIEWER, TwinFactory
-from tests.twin.test_page import wait_js  # the page's CSP forbids wait_for_function
+
+# The page test's module checks Playwright, Chromium and three.js (skips without them);
+# wait_js polls because the page's CSP forbids wait_for_function's eval.
+from tests.twin.test_page import playwright_api, wait_js
 
 pytestmark = pytest.mark.integration
 CHROMIUM = chromium_binary() or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
-playwright_api = pytest.importorskip("playwright.async_api")
-if not Path(CHROMIUM).exists():
-    pytest.skip("Debian's chromium is not installed", allow_module_level=True)
-if not (WEB_DIR / "node_modules" / "three" / "build" / "three.module.js").exists():
-    pytest.skip(
-        "three.js is not installed (npm ci in services/twin_state/web)", allow_module_level=True
-    )
 
 POSE = (25.0, 40.0, 70.0, -20.0, 30.0, 40.0)
 BODIES = ("base", "shoulder", "elbow", "wrist_pitch", "wrist_roll", "jaw_left", "jaw_right")
