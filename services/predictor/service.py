@@ -9,6 +9,7 @@ horizons) unless fixed by configuration.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import time
 from collections.abc import Mapping
@@ -27,6 +28,7 @@ from services.predictor.window import GloveWindow, Push
 from shared.logs import event
 from shared.mqtt import Bus
 from shared.partition import GlovePartition
+from shared.runner import make_bus
 from shared.schemas import GloveSample, HandAngles, Hop, LatencyEstimate, Prediction, now_ns
 from shared.topics import GLOVE_PREDICTED, GLOVE_SAMPLE, PROBE_ESTIMATE
 
@@ -244,8 +246,24 @@ class Predictor:
 async def run(bus: Bus, settings: PredictorSettings) -> None:
     default = PredictorModel.load(settings.model)
     book = ModelBook(default, settings.models_dir)
-    p = Predictor(bus, settings, book)
-    p.register()
+    async with contextlib.AsyncExitStack() as stack:
+        # A shard may own several greenhouses: one session and one Predictor per site, one
+        # model book for all (each site's gloves and windows stay apart).
+        others = [
+            make_bus("predictor", bus.settings.model_copy(update={"site": site}), settings)
+            for site in dict.fromkeys(s for s in settings.sites if s != bus.site)
+        ]
+        predictors = [Predictor(b, settings, book) for b in (bus, *others)]
+        for p in predictors:
+            p.register()  # before the sessions start: one SUBSCRIBE each
+        for other in others:
+            await stack.enter_async_context(other)
+        await _serve(predictors, settings, default)
+
+
+async def _serve(
+    predictors: list[Predictor], settings: PredictorSettings, default: PredictorModel
+) -> None:
     event(
         log,
         logging.INFO,
@@ -255,5 +273,8 @@ async def run(bus: Bus, settings: PredictorSettings) -> None:
         horizons_ms=[20 * k for k in default.horizons],
         shard=settings.shard,
         online=settings.online,
+        sites=[p.bus.site for p in predictors],
     )
-    await p.serve()
+    async with asyncio.TaskGroup() as tg:
+        for p in predictors:
+            tg.create_task(p.serve(), name=f"predictor.{p.bus.site}")

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Annotated
 
 from pydantic import Field, field_validator
-from pydantic_settings import SettingsConfigDict
+from pydantic_settings import NoDecode, SettingsConfigDict
 
 from shared.settings import ServiceSettings
 
@@ -36,6 +37,11 @@ class PredictorSettings(ServiceSettings):
         description="gloves with a window at once; past it a new glove takes the place of one "
         "silent for 30 s, else its samples are refused (counted)",
     )
+    sites: Annotated[list[str], NoDecode] = Field(
+        default_factory=list,
+        description="further greenhouses (sites) this process serves besides "
+        "GREENTWIN_MQTT_SITE, comma-separated: one broker session and one state per site",
+    )
     shard: str = Field("0/1", description="i/n: this process serves gloves with hash % n == i")
     restart_gap: Annotated[int, Field(ge=1)] = Field(
         500, description="a seq this far below the newest means the glove restarted"
@@ -56,6 +62,19 @@ class PredictorSettings(ServiceSettings):
         description="publish adapted weights only when they beat the live ones on held-out"
         " recent transitions",
     )
+
+    @field_validator("sites", mode="before")
+    @classmethod
+    def _split_sites(cls, v: object) -> object:
+        return [x.strip() for x in v.split(",") if x.strip()] if isinstance(v, str) else v
+
+    @field_validator("sites")
+    @classmethod
+    def _check_sites(cls, v: list[str]) -> list[str]:
+        for site in v:
+            if not re.fullmatch(r"[A-Za-z0-9_.-]{1,64}", site):
+                raise ValueError(f"{site!r} is not a valid site id")
+        return v
 
     @field_validator("shard")
     @classmethod

@@ -8,7 +8,7 @@ import os
 import signal
 import subprocess
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +33,7 @@ from shared.schemas import (
     now_ns,
 )
 from shared.topics import GLOVE_ONLINE, GLOVE_PREDICTED, GLOVE_SAMPLE, PROBE_ESTIMATE
-from tests.conftest import BusFactory
+from tests.conftest import BusFactory, bus_settings
 from tests.predictor.conftest import FIXTURE
 
 pytestmark = pytest.mark.integration
@@ -191,7 +191,7 @@ async def test_per_user_model_is_used_when_present(
 
 
 def _spawn(
-    broker: MosquittoBroker, site: str, model: Path, shard: str, log: Path
+    broker: MosquittoBroker, site: str, model: Path, shard: str, log: Path, sites: str = ""
 ) -> subprocess.Popen[bytes]:
     env = {
         **os.environ,
@@ -201,6 +201,7 @@ def _spawn(
         "GREENTWIN_PREDICTOR_MQTT_USERNAME": "predictor",
         "GREENTWIN_PREDICTOR_MQTT_PASSWORD": broker.passwords["predictor"],
         "GREENTWIN_PREDICTOR_HORIZON_MS": "40",
+        "GREENTWIN_PREDICTOR_SITES": sites,
     }
     cmd = [sys.executable, "-m", "services.predictor", "--shard", shard, "--model", str(model)]
     with log.open("wb") as err:
@@ -293,3 +294,53 @@ async def test_two_shard_processes_split_gloves_none_lost_or_doubled(
     for i, log in enumerate(logs):
         text = log.read_text()
         assert f'"instance": "{i}of2"' in text and '"predictor_ready"' in text
+
+
+async def test_one_process_serves_several_sites_and_keeps_them_apart(
+    make_bus: BusFactory,
+    mosquitto: MosquittoBroker,
+    site: str,
+    tiny_model_path: Path,
+    tmp_path: Path,
+) -> None:
+    other = f"{site}b"
+    got: dict[str, list[Prediction]] = {site: [], other: []}
+
+    def watcher(where: str) -> Callable[[Bus], None]:
+        async def on_pred(msg: Prediction, params: Mapping[str, str]) -> None:
+            got[params["site"]].append(msg)
+
+        return lambda b: b.subscribe(GLOVE_PREDICTED, on_pred, site=where, observe=True)
+
+    await make_bus("watch-a", setup=watcher(site))
+    await make_bus("watch-b", setup=watcher(other))
+    log = tmp_path / "sites.log"
+    proc = _spawn(mosquitto, site, tiny_model_path, "0/1", log, sites=other)
+    try:
+        pubs = {}
+        for where in (site, other):
+            settings = bus_settings(mosquitto, where)
+            pub = Bus("ingest", settings, username="glove_ingest",
+                      password=mosquitto.passwords["glove_ingest"])  # fmt: skip
+            pubs[where] = pub
+        async with pubs[site], pubs[other]:
+            await pubs[site].wait_connected(10)
+            await pubs[other].wait_connected(10)
+            seq = 0
+            async with asyncio.timeout(60):
+                # The same glove id in two greenhouses: two gloves, two windows.
+                while not (got[site] and got[other] and got[site][-1].seq >= 25):
+                    await pubs[site].publish(GLOVE_SAMPLE, sample("g1", seq), glove="g1")
+                    await pubs[other].publish(
+                        GLOVE_SAMPLE, sample("g1", seq, i=seq + 7), glove="g1"
+                    )
+                    seq += 1
+                    await asyncio.sleep(0.02)
+        assert {m.glove for m in got[site]} == {m.glove for m in got[other]} == {"g1"}
+        last_a, last_b = got[site][-1], got[other][-1]
+        assert not np.allclose(last_a.hand.as_array(), last_b.hand.as_array())
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(15)
+    assert proc.returncode == 0, log.read_text()[-2000:]
+    assert f'"sites": ["{site}", "{other}"]' in log.read_text()
