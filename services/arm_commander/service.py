@@ -254,7 +254,12 @@ async def run(
 
 def body_for(settings: ArmSettings) -> Body:
     async def body(bus: Bus) -> None:
-        own = settings.model_copy(update={"instance": f"{settings.instance}.safety"})
+        # Its own status instance, and never the main session's client id (a second
+        # connection with the same id would push the first off the broker).
+        cid = f"{settings.client_id[:56]}.safety" if settings.client_id else None
+        own = settings.model_copy(
+            update={"instance": f"{settings.instance}.safety", "client_id": cid}
+        )
         async with make_bus("arm_commander", bus.settings, own) as safety_bus:
             await run(bus, settings, safety_bus=safety_bus)
 
