@@ -20,6 +20,7 @@ from services.predictor.horizon import shard_of
 from services.predictor.model import PredictorModel
 from services.predictor.service import Predictor
 from services.predictor.settings import PredictorSettings
+from services.predictor.window import Push
 from services.stack.broker import MosquittoBroker
 from shared.mqtt import Bus
 from shared.recordings import read_take
@@ -145,11 +146,19 @@ async def test_gaps_and_out_of_order_are_counted_not_interpolated(
     def count(outcome: str) -> float:
         return float(pm.SAMPLES.labels(p.name, outcome)._value.get())
 
+    def handled() -> float:
+        return sum(count(o.value) for o in Push)
+
     try:
         seqs = [*range(22), 15, 21, 30, 31]  # late 15, duplicate 21, gap 22..29
         for seq in seqs:
+            before = handled()
             await pub.publish(GLOVE_SAMPLE, sample("g7", seq), glove="g7")
-            await asyncio.sleep(0.005)
+            # One at a time: on a loaded machine a sample superseded in the inbox (latest
+            # wins) would never be seen, and this test is about the window's bookkeeping.
+            async with asyncio.timeout(10):
+                while handled() == before or p.pending:  # taken in, and predicted
+                    await asyncio.sleep(0.002)
         await inbox.wait(24)
         await asyncio.sleep(0.2)
         got = [m.seq for m in inbox.items]
