@@ -64,8 +64,22 @@ def up_command(
             "(Mosquitto when installed)"
         ),
     ] = "auto",
+    twin_port: Annotated[int, typer.Option(help="the twin's page and REST API")] = 8080,
+    broker_port: Annotated[int, typer.Option(help="the MQTT broker")] = 1883,
+    probe_port: Annotated[int, typer.Option(help="the latency probe's /metrics")] = 9105,
+    nodered_port: Annotated[int, typer.Option(help="Node-RED's dashboard and editor")] = 1880,
+    allow_other_ports: Annotated[
+        bool,
+        typer.Option(
+            "--allow-other-ports",
+            help="take any free port where a chosen one is busy (said when it happens); "
+            "without it a busy port is refused before anything starts",
+        ),
+    ] = False,
 ) -> None:
-    """Start the broker, the five services, the greenhouse and Node-RED on this machine."""
+    """Start the broker, the five services, the greenhouse and Node-RED on this machine.
+
+    Checks its inputs and ports first; one stack per checkout (.greentwin/run/up.lock)."""
     from services.stack.up import up
 
     def say(line: str) -> None:
@@ -87,6 +101,11 @@ def up_command(
                 ready_timeout_s=ready_timeout,
                 say=say,
                 broker_kind=broker,
+                twin_port=twin_port,
+                broker_port=broker_port,
+                probe_port=probe_port,
+                nodered_port=nodered_port,
+                allow_other_ports=allow_other_ports,
             )
         )
 

@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import fcntl
 import json
+import os
 import secrets
+import shlex
 import shutil
+import socket
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import replace
@@ -20,7 +24,7 @@ from services.stack.broker import (
     mosquitto_binary,
 )
 from services.stack.embedded_broker import EmbeddedBroker, amqtt_available
-from services.stack.plan import SERVICES, StackConfig, plan
+from services.stack.plan import SERVICES, Proc, StackConfig, plan
 from services.stack.supervisor import Say, Supervisor
 from shared.mqtt import Bus
 from shared.schemas import ServiceStatus
@@ -28,16 +32,101 @@ from shared.settings import BusSettings
 from shared.topics import STATUS
 
 
-def _port(preferred: int) -> int:
-    """The preferred port when it is free, else any free one (a system broker may hold 1883)."""
-    import socket
+class UpRefused(Exception):
+    """An input or the machine rules out starting: said before anything starts (exit 2)."""
 
+
+def port_free(port: int, host: str = "127.0.0.1") -> bool:
+    """Whether a server could bind `port` now. With SO_REUSEADDR, as every server here binds,
+    so a port in TIME-WAIT after a quick restart is not counted as busy."""
     with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
-            s.bind(("127.0.0.1", preferred))
-            return preferred
+            s.bind((host, port))
         except OSError:
-            return free_port()
+            return False
+        return True
+
+
+def choose_port(what: str, preferred: int, option: str, allow_other: bool, say: Say) -> int:
+    """`preferred` when free; else another free port if allowed (and said), else UpRefused."""
+    if port_free(preferred):
+        return preferred
+    if not allow_other:
+        raise UpRefused(
+            f"port {preferred} is busy ({what}): free it, choose another with {option} PORT, "
+            f"or pass --allow-other-ports to take any free one"
+        )
+    chosen = free_port()
+    say(f"  port {preferred} is busy: {what} on {chosen} instead (--allow-other-ports)")
+    return chosen
+
+
+def check_recording(recording: Path | None) -> None:
+    if recording is not None and not recording.exists():
+        raise UpRefused(
+            f"--recording {recording}: no such file or folder (a take CSV, a person's folder "
+            f"or a data dir; default: a real recording beside the checkout)"
+        )
+
+
+def lock_run_dir(run_dir: Path) -> int:
+    """One stack per checkout: an exclusive lock on `run_dir/up.lock`, held while this process
+    lives (the kernel drops it when the process dies, so a crash leaves no stale lock). Then
+    the previous run's files are cleared; a refused second `up` never touches them."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    lock = run_dir / LOCK_NAME
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        holder = lock.read_text().strip() or "?"
+        raise UpRefused(
+            f"another `greentwin up` (pid {holder}) is running in this checkout "
+            f"({run_dir}); stop it first (Ctrl-C there, or kill {holder})"
+        ) from None
+    for child in run_dir.iterdir():
+        if child.name != LOCK_NAME:
+            shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
+    os.ftruncate(fd, 0)
+    os.write(fd, f"{os.getpid()}\n".encode())
+    return fd
+
+
+LOCK_NAME = "up.lock"
+
+
+def _metrics_port(preferred: int) -> int:
+    """A service's own /metrics (no option of its own): its usual port, or any free one."""
+    return preferred if port_free(preferred) else free_port()
+
+
+def write_credentials(
+    path: Path,
+    host: str,
+    port: int,
+    site: str,
+    protocol: str,
+    passwords: Mapping[str, str],
+    tokens: Mapping[str, str],
+) -> None:
+    """The demo's broker logins and twin tokens, as a shell file (`set -a; . FILE; set +a`),
+    readable by its owner only (mode 0600)."""
+    lines = [
+        "# greentwin up: this run's broker and twin credentials (mode 0600, gone at the next up)",
+        f"GREENTWIN_MQTT_HOST={host}",
+        f"GREENTWIN_MQTT_PORT={port}",
+        f"GREENTWIN_MQTT_SITE={site}",
+        f"GREENTWIN_MQTT_PROTOCOL={protocol}",
+        f"GREENTWIN_OPERATOR_PASSWORD={shlex.quote(passwords['operator'])}",
+        f"GREENTWIN_ADMIN_PASSWORD={shlex.quote(passwords['greentwin_admin'])}",
+        *(f"GREENTWIN_{r.upper()}_TOKEN={shlex.quote(t)}" for r, t in tokens.items()),
+    ]
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write("\n".join(lines) + "\n")
+    path.chmod(0o600)
 
 
 async def wait_online(
@@ -68,6 +157,36 @@ async def wait_online(
     return online
 
 
+def handover(
+    procs: list[Proc], cfg: StackConfig, tokens: Mapping[str, str], creds: Path
+) -> list[str]:
+    """What a person needs to use the running demo: the URLs (the twin's with a viewer token,
+    which the page reads from `#token=`), the tokens, where the broker logins are, and
+    ready-made commands (docs/quickstart.md walks them; tests/stack/test_up.py runs them)."""
+    lines = []
+    for p in procs:
+        if p.name == "twin_state":
+            lines.append(
+                f"  {p.name:14} http://127.0.0.1:{cfg.twin_port}/#token={tokens['viewer']}"
+                f"  (REST docs: /docs)"
+            )
+        elif p.url:
+            lines.append(f"  {p.name:14} {p.url}")
+    topics = f"greentwin/{cfg.site}/#"
+    lines += [
+        f"  tokens: admin {tokens['admin']}  operator {tokens['operator']}  "
+        f"viewer {tokens['viewer']}",
+        f"  credentials (broker logins, tokens; mode 0600): {creds}",
+        f"  load them in your shell:  set -a; . {shlex.quote(str(creds))}; set +a",
+        '  then read the topics:     mosquitto_sub -h "$GREENTWIN_MQTT_HOST" '
+        '-p "$GREENTWIN_MQTT_PORT" -u operator -P "$GREENTWIN_OPERATOR_PASSWORD" '
+        f"-t '{topics}' -v",
+        f"  stop the arm:             greentwin arm estop --arm {cfg.arm} --reason 'demo stop'"
+        f"   (release: add --reset)",
+    ]
+    return lines
+
+
 async def up(
     *,
     duration_s: float | None,
@@ -78,32 +197,92 @@ async def up(
     ready_timeout_s: float,
     say: Say,
     broker_kind: str = "auto",
+    twin_port: int = 8080,
+    broker_port: int = 1883,
+    probe_port: int = 9105,
+    nodered_port: int = 1880,
+    allow_other_ports: bool = False,
+    run_dir: Path | None = None,
 ) -> int:
+    """Everything is checked before anything starts; a refusal says why and returns 2."""
     started = time.monotonic()
-    run_dir = REPO_ROOT / ".greentwin" / "run"
-    if run_dir.exists():
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True)
+    run_dir = run_dir or REPO_ROOT / ".greentwin" / "run"
+    lock_fd: int | None = None
+    try:
+        check_recording(recording)
+        lock_fd = lock_run_dir(run_dir)
+        return await _up(
+            started=started,
+            duration_s=duration_s,
+            recording=recording,
+            site=site,
+            nodered=nodered,
+            greenhouse=greenhouse,
+            ready_timeout_s=ready_timeout_s,
+            say=say,
+            broker_kind=broker_kind,
+            ports={
+                "twin": twin_port,
+                "broker": broker_port,
+                "probe": probe_port,
+                "nodered": nodered_port,
+            },
+            allow_other_ports=allow_other_ports,
+            run_dir=run_dir,
+        )
+    except UpRefused as exc:
+        say(f"✗ {exc}")
+        return 2
+    finally:
+        if lock_fd is not None:
+            os.close(lock_fd)
+
+
+async def _up(
+    *,
+    started: float,
+    duration_s: float | None,
+    recording: Path | None,
+    site: str,
+    nodered: bool,
+    greenhouse: bool,
+    ready_timeout_s: float,
+    say: Say,
+    broker_kind: str,
+    ports: dict[str, int],
+    allow_other_ports: bool,
+    run_dir: Path,
+) -> int:
     broker: MosquittoBroker | EmbeddedBroker
     protocol: Literal["5", "3.1.1"]
     have_mosquitto = mosquitto_binary() is not None
     if broker_kind == "mosquitto" and not have_mosquitto:
-        say(
-            "✗ --broker mosquitto: Mosquitto is not installed (./scripts/setup.sh, or "
+        raise UpRefused(
+            "--broker mosquitto: Mosquitto is not installed (./scripts/setup.sh, or "
             "apt-get install mosquitto); not falling back to the embedded broker"
         )
-        return 2
     if broker_kind == "embedded" and not amqtt_available():
-        say("✗ --broker embedded: amqtt is not installed (pip install 'greentwin[embedded]')")
-        return 2
+        raise UpRefused(
+            "--broker embedded: amqtt is not installed (pip install 'greentwin[embedded]')"
+        )
     use_mosquitto = broker_kind == "mosquitto" or (broker_kind == "auto" and have_mosquitto)
+    if not use_mosquitto and not amqtt_available():
+        raise UpRefused("no broker: install Mosquitto (./scripts/setup.sh) or `pip install amqtt`")
+
+    def pick(what: str, key: str) -> int:
+        return choose_port(what, ports[key], f"--{key}-port", allow_other_ports, say)
+
+    broker_at = pick("the MQTT broker", "broker")
+    twin_at = pick("the twin's page and REST API", "twin")
+    probe_at = pick("the latency probe's /metrics", "probe")
+    nodered_at = pick("Node-RED", "nodered") if nodered else ports["nodered"]
     if use_mosquitto:
-        broker = MosquittoBroker(run_dir / "broker", port=_port(1883))
+        broker = MosquittoBroker(run_dir / "broker", port=broker_at)
         broker.start()
         passwords, protocol = broker.passwords, "5"
         say(f"✓ broker: Mosquitto on 127.0.0.1:{broker.port} (log {broker.log})")
-    elif amqtt_available():
-        broker = EmbeddedBroker(port=_port(1883))
+    else:
+        broker = EmbeddedBroker(port=broker_at)
         broker.start()
         # No users or ACLs on the embedded broker: the passwords are only placeholders.
         passwords, protocol = {u: "embedded" for u in SERVICE_USERS}, "3.1.1"
@@ -111,9 +290,6 @@ async def up(
             f"✓ broker: embedded (amqtt, MQTT 3.1.1, loopback only, no auth) on "
             f"127.0.0.1:{broker.port} — install Mosquitto for anything but a demo"
         )
-    else:
-        say("✗ no broker: install Mosquitto (./scripts/setup.sh) or `pip install amqtt`")
-        return 2
     tokens = {role: secrets.token_urlsafe(18) for role in ("admin", "operator", "viewer")}
     cfg = StackConfig(
         broker_host=broker.host,
@@ -121,9 +297,9 @@ async def up(
         passwords=passwords,
         site=site,
         protocol=protocol,
-        twin_port=_port(8080),
-        probe_port=_port(9105),
-        nodered_port=_port(1880),
+        twin_port=twin_at,
+        probe_port=probe_at,
+        nodered_port=nodered_at,
         twin_tokens_json=json.dumps({t: r for r, t in tokens.items()}),
         run_dir=run_dir,
         nodered=nodered,
@@ -131,7 +307,7 @@ async def up(
     )
     if recording is not None:
         cfg = replace(cfg, recording=recording)
-    cfg = replace(cfg, metrics_ports={n: _port(p) for n, p in cfg.metrics_ports.items()})
+    cfg = replace(cfg, metrics_ports={n: _metrics_port(p) for n, p in cfg.metrics_ports.items()})
     procs = plan(cfg)
     say(f"  replaying {cfg.recording} (real recorded hand data)")
     sup = Supervisor(procs, run_dir / "logs", say)
@@ -157,13 +333,10 @@ async def up(
         status = 1
     else:
         say(f"✓ all {len(names)} up in {time.monotonic() - started:.1f} s")
-    for p in procs:
-        if p.url:
-            say(f"  {p.name:14} {p.url}")
-    say(
-        f"  tokens: admin {tokens['admin']}  operator {tokens['operator']}  "
-        f"viewer {tokens['viewer']}"
-    )
+    creds = run_dir / "credentials.env"
+    write_credentials(creds, broker.host, broker.port, site, protocol, passwords, tokens)
+    for line in handover(procs, cfg, tokens, creds):
+        say(line)
     say(f"  logs: {run_dir / 'logs'}   stop: Ctrl-C")
     try:
         if duration_s is not None:
