@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import os
 import re
+import shlex
+import shutil
+import signal
+import stat
 import subprocess
 import sys
 import time
@@ -86,14 +91,29 @@ def _state(pid: int) -> str:
 GREENTWIN = (sys.executable, "-m", "services.stack.cli")
 
 
+def _sourced(creds: Path, command: str, timeout: float = 30) -> subprocess.CompletedProcess[str]:
+    """`command` in a shell that loaded the credentials file as `greentwin up` says to."""
+    script = f"set -a; . {shlex.quote(str(creds))}; set +a; {command}"
+    return subprocess.run(
+        ["bash", "-c", script], cwd=REPO_ROOT, capture_output=True, text=True, timeout=timeout
+    )
+
+
+def _printed(text: str, label: str) -> str:
+    m = re.search(rf"^\s*{re.escape(label)}\s+(.+?)(?:\s{{3}}\(.*\))?$", text, re.M)
+    assert m, f"no {label!r} line in:\n{text}"
+    return m.group(1).strip()
+
+
 @pytest.mark.integration
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_greentwin_up_brings_the_stack_up_and_stops_cleanly() -> None:
+def test_the_quickstart_walk_uses_only_what_greentwin_up_prints() -> None:
+    """docs/quickstart.md, step by step: `greentwin up`, the twin's URL with its token, the
+    printed mosquitto_sub and e-stop commands, a mode switch over REST. Then a clean stop."""
     lines: list[str] = []
-    twin_ok = False
     with subprocess.Popen(
-        [*GREENTWIN, "up", "--duration", "12", "--ready-timeout", "120"],
+        [*GREENTWIN, "up", "--ready-timeout", "120", "--duration", "200", "--allow-other-ports"],
         cwd=REPO_ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -103,20 +123,73 @@ def test_greentwin_up_brings_the_stack_up_and_stops_cleanly() -> None:
         try:
             for line in proc.stdout:
                 lines.append(line.rstrip())
-                m = re.search(r"twin_state\s+(http://127\.0\.0\.1:\d+/)", line)
-                if m:
-                    with urllib.request.urlopen(m.group(1), timeout=10) as r:
-                        twin_ok = r.status == 200 and "<html" in r.read().decode().lower()
-            code = proc.wait(timeout=60)
+                if "stop: Ctrl-C" in line or "✗" in line:
+                    break
+            text = "\n".join(lines)
+            assert re.search(r"✓ all \d+ up in [\d.]+ s", text), text
+            # The page, with a viewer token the page reads from #token=.
+            m = re.search(r"twin_state\s+(http://127\.0\.0\.1:(\d+)/)#token=(\S+)", text)
+            assert m, text
+            base, viewer = m.group(1), m.group(3)
+            with urllib.request.urlopen(base, timeout=10) as r:
+                assert r.status == 200 and "<html" in r.read().decode().lower()
+            # The credentials file: the owner's only.
+            creds = Path(re.search(r"credentials .*: (\S+)$", text, re.M).group(1))  # type: ignore[union-attr]
+            assert stat.S_IMODE(creds.stat().st_mode) == 0o600
+            load = _printed(text, "load them in your shell:")
+            assert creds.name in load and load.startswith("set -a;")
+            # mosquitto_sub, as printed (bounded: one message, 10 s).
+            if shutil.which("mosquitto_sub"):
+                sub = _printed(text, "then read the topics:")
+                got = _sourced(creds, f"{sub} -C 1 -W 10")
+                assert got.returncode == 0, got.stdout + got.stderr
+                assert got.stdout.startswith("greentwin/gh1/"), got.stdout
+            # Switch mode over REST: the mode's ETag as If-Match, an admin token.
+            admin = _sourced(creds, 'printf %s "$GREENTWIN_ADMIN_TOKEN"').stdout
+            req = urllib.request.Request(
+                base + "api/v1/mode", headers={"Authorization": f"Bearer {viewer}"}
+            )
+            with urllib.request.urlopen(req, timeout=10) as r:
+                etag = r.headers["ETag"]
+            put = urllib.request.Request(
+                base + "api/v1/mode",
+                data=json.dumps({"mode": "Digital2Digital"}).encode(),
+                method="PUT",
+                headers={
+                    "Authorization": f"Bearer {admin}",
+                    "If-Match": etag,
+                    "Content-Type": "application/json",
+                },
+            )
+            with urllib.request.urlopen(put, timeout=10) as r:
+                assert json.loads(r.read())["mode"] == "Digital2Digital"
+            # The e-stop, as printed (`greentwin` is this checkout's CLI).
+            estop = _printed(text, "stop the arm:")
+            assert estop.startswith("greentwin arm estop ")
+            cli = " ".join(shlex.quote(a) for a in GREENTWIN)
+            got = _sourced(creds, cli + estop.removeprefix("greentwin"), timeout=60)
+            assert got.returncode == 0 and "sent" in got.stdout, got.stdout + got.stderr
+            if shutil.which("mosquitto_sub"):
+                sub = _printed(text, "then read the topics:").replace(
+                    "'greentwin/gh1/#'", "'greentwin/gh1/arm/arm1/state'"
+                )
+                deadline = time.monotonic() + 30
+                while time.monotonic() < deadline:
+                    got = _sourced(creds, f"{sub} -C 1 -W 10")
+                    if '"status":"estop"' in got.stdout:
+                        break
+                assert '"status":"estop"' in got.stdout, got.stdout + got.stderr
+            proc.send_signal(signal.SIGTERM)
+            rest, _ = proc.communicate(timeout=90)
+            lines += rest.splitlines()
+            code = proc.returncode
         finally:
             if proc.poll() is None:
                 proc.kill()
     text = "\n".join(lines)
     assert code == 0, text
-    assert re.search(r"✓ all \d+ up in [\d.]+ s", text), text
     assert "exited with status" not in text, text
-    assert twin_ok, text
-    assert text.rstrip().endswith("✓ stopped")
+    assert text.rstrip().endswith("✓ stopped"), text
 
 
 def test_broker_mosquitto_is_passed_on_and_never_falls_back(tmp_path: Path) -> None:
