@@ -7,7 +7,9 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 VENV=${VENV:-.venv}
 
-need_root() { if [ "$(id -u)" -eq 0 ]; then "$@"; else sudo "$@"; fi; }
+LOGS=.greentwin/setup  # what the installers said; shown only when one fails
+# shellcheck source=scripts/setup-lib.sh
+. scripts/setup-lib.sh
 
 # 1. System packages (mosquitto and friends), only those missing.
 mapfile -t wanted < <(grep -vE '^\s*(#|$)' scripts/apt-packages.txt)
@@ -18,8 +20,8 @@ done
 if [ ${#missing[@]} -gt 0 ]; then
   if command -v apt-get >/dev/null; then
     echo "setup: installing ${missing[*]}"
-    need_root apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive need_root apt-get install -y -qq --no-install-recommends "${missing[@]}"
+    apt_get update -qq
+    apt_get install -y -qq --no-install-recommends "${missing[@]}"
   else
     echo "setup: please install ${missing[*]} (no apt-get here)" >&2
   fi
@@ -28,8 +30,8 @@ fi
 # Node.js for Node-RED (and the web twin's three.js): any install that provides npm will do.
 if ! command -v npm >/dev/null && command -v apt-get >/dev/null; then
   echo "setup: installing nodejs npm"
-  need_root apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive need_root apt-get install -y -qq --no-install-recommends nodejs npm
+  apt_get update -qq
+  apt_get install -y -qq --no-install-recommends nodejs npm
 fi
 # npm_ci DIR: install DIR's pinned npm packages when the lockfile changed since the last time.
 npm_ci() {
@@ -37,7 +39,13 @@ npm_ci() {
   command -v npm >/dev/null || { echo "setup: npm missing, skipping $dir" >&2; return 0; }
   if [ ! -f "$dir/node_modules/.greentwin-stamp" ] || [ "$dir/package-lock.json" -nt "$dir/node_modules/.greentwin-stamp" ]; then
     echo "setup: npm ci in $dir"
-    (cd "$dir" && npm ci --no-audit --no-fund --loglevel=error) && touch "$dir/node_modules/.greentwin-stamp"
+    # shellcheck disable=SC2016  # $1 is bash -c's own argument
+    if quiet "$LOGS/npm-$(basename "$dir").log" \
+        bash -c 'cd "$1" && npm ci --no-audit --no-fund --loglevel=error' _ "$dir"; then
+      touch "$dir/node_modules/.greentwin-stamp"
+    else
+      echo "setup: npm ci failed in $dir; going on without it" >&2
+    fi
   fi
 }
 npm_ci nodered
@@ -50,13 +58,16 @@ npm_ci services/twin_state/web
 "$PY" -c 'import sys; sys.exit(sys.version_info < (3, 11))' || {
   echo "setup: need Python >= 3.11 (found $("$PY" --version))" >&2; exit 2; }
 [ -x "$VENV/bin/python" ] || "$PY" -m venv "$VENV"
-"$VENV/bin/python" -m pip install -q --upgrade pip 2>&1 | grep -v '^WARNING: Location' || true
+quiet "$LOGS/pip-upgrade.log" "$VENV/bin/python" -m pip install -q --upgrade pip || true
 
 # 3. The project with every extra and the dev tools (torch pinned to the CPU build 2.13.0).
 stamp="$VENV/.greentwin-installed"
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-  "$VENV/bin/python" -m pip install -q -e '.[dev]' 2>&1 | grep -vE '^WARNING: Location|^$' || true
-  "$VENV/bin/python" -c 'import shared, aiomqtt, torch, stable_baselines3' \
-    && touch "$stamp"
+  echo "setup: installing the project into $VENV (log: $LOGS/pip-install.log)"
+  # pip's own output (the build backend's warnings among it) stays in the log unless it fails.
+  if quiet "$LOGS/pip-install.log" "$VENV/bin/python" -m pip install -q -e '.[dev]' \
+    && "$VENV/bin/python" -c 'import shared, aiomqtt, torch, stable_baselines3'; then
+    touch "$stamp"
+  fi
 fi
 echo "setup: ready ($("$VENV/bin/python" --version), venv $VENV)"
