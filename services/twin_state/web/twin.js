@@ -3,6 +3,7 @@
 // arm's bodies and joints from its MJCF via /api/v1/arm/model); this page only places meshes. It measures its own frame interval and
 // scene-update time (apply one state + render once) and reports both back on the WebSocket.
 import * as THREE from "three";
+import { chartScale } from "/static/chart.js";
 
 const JOINTS = ["base", "shoulder", "elbow", "wrist_pitch", "wrist_roll", "gripper"];
 const RANGES = { gripper: [0, 70] }; // until the arm model's limits arrive
@@ -255,6 +256,7 @@ function applyState(st) {
   arm.apply(a ? a.reported || a.desired : null);
   ghostArm.apply(a && a.reported && a.desired ? a.desired : null);
   showCollision(a ? a.collision : null);
+  syncSliders(a);
   const handKey = hand && hand.real ? JSON.stringify(hand.real) : "";
   if (handKey !== lastHandKey) { gt.handMoves += 1; lastHandKey = handKey; }
   const armKey = a ? JSON.stringify(a.reported || a.desired) : "";
@@ -354,6 +356,23 @@ for (const j of JOINTS) {
   sliders[j] = row.querySelector("input");
   row.querySelector("output").textContent = sliders[j].value;
 }
+// The sliders show the arm's target (desired, else reported) instead of a made-up 0, so that
+// moving one joint sends the others where they already are. Not while a person is on a slider
+// (focused, or touched in the last 2 s) or a target is on its way.
+let touchedAt = -Infinity;
+function syncSliders(a) {
+  const joints = a ? a.desired || a.reported : null;
+  if (!joints || sending || performance.now() - touchedAt < 2000) return;
+  if (JOINTS.some((j) => document.activeElement === sliders[j])) return;
+  for (const j of JOINTS) {
+    if (joints[j] == null) continue;
+    const v = String(Math.round(joints[j]));
+    if (sliders[j].value !== v) { sliders[j].value = v; sliders[j].nextElementSibling.textContent = sliders[j].value; }
+  }
+  gt.sliders = Object.fromEntries(JOINTS.map((j) => [j, Number(sliders[j].value)]));
+}
+// States come only when something changed: catch up once the person has let go.
+setInterval(() => { if (gt.state) syncSliders(gt.state.arms[0]); }, 500);
 let sending = false, again = false;
 async function sendTarget() {
   if (sending) { again = true; return; }
@@ -372,7 +391,10 @@ async function sendTarget() {
   }
 }
 for (const j of JOINTS) {
-  sliders[j].addEventListener("input", () => { sliders[j].nextElementSibling.textContent = sliders[j].value; });
+  sliders[j].addEventListener("input", () => {
+    touchedAt = performance.now();
+    sliders[j].nextElementSibling.textContent = sliders[j].value;
+  });
   sliders[j].addEventListener("change", sendTarget);
 }
 async function estop(engaged) {
@@ -409,9 +431,9 @@ function chartPush(st, hand) {
 function drawChart() {
   const c = $("chart"), g = c.getContext("2d");
   g.clearRect(0, 0, c.width, c.height);
-  const all = Object.values(series).flat().filter((x) => x !== null && Number.isFinite(x));
-  const lo = Math.min(0, ...all), hi = Math.max(10, ...all);
-  const y = (v) => c.height - 4 - ((v - lo) / (hi - lo || 1)) * (c.height - 8);
+  const { lo, hi, clipped } = chartScale(Object.values(series).flat());
+  gt.chartScale = { lo, hi, clipped };
+  const y = (v) => c.height - 4 - ((Math.min(v, hi) - lo) / (hi - lo || 1)) * (c.height - 8);
   g.strokeStyle = "#334"; g.beginPath(); g.moveTo(0, y(0)); g.lineTo(c.width, y(0)); g.stroke();
   for (const [k, xs] of Object.entries(series)) {
     g.strokeStyle = COLORS[k]; g.beginPath();
@@ -424,7 +446,7 @@ function drawChart() {
     });
     g.stroke();
   }
-  g.fillStyle = "#889"; g.fillText(`${hi.toFixed(0)} ms`, 4, 12); g.fillText(`${lo.toFixed(0)}`, 4, c.height - 6);
+  g.fillStyle = "#889"; g.fillText(`${hi.toFixed(0)} ms${clipped ? ` (${clipped} above)` : ""}`, 4, 12); g.fillText(`${lo.toFixed(0)}`, 4, c.height - 6);
 }
 setInterval(drawChart, 250);
 

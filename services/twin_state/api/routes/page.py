@@ -7,17 +7,20 @@ of `web/` (node_modules, the lockfile, `.npmrc`) is reachable.
 
 from __future__ import annotations
 
+import html
+import logging
 from pathlib import Path
 
 from fastapi import APIRouter, HTTPException, Request
 from fastapi.openapi.docs import get_swagger_ui_html
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, Response
 
 WEB_DIR = Path(__file__).resolve().parents[2] / "web"
+log = logging.getLogger(__name__)
 
 # URL folder → (folder under web/, the files it serves)
 ASSETS: dict[str, tuple[str, frozenset[str]]] = {
-    "static": (".", frozenset({"twin.js", "twin.css"})),
+    "static": (".", frozenset({"twin.js", "chart.js", "twin.css"})),
     "vendor/three": ("node_modules/three/build", frozenset({"three.module.js", "three.core.js"})),
     "vendor/swagger": (
         "node_modules/swagger-ui-dist",
@@ -33,14 +36,37 @@ def asset(web_dir: Path, folder: str, name: str) -> Path | None:
     return path if name in names and path.is_file() else None
 
 
+def missing(web_dir: Path) -> str | None:
+    """What the page lacks to draw and how to get it, or None when it has everything."""
+    absent = [
+        n for n in sorted(ASSETS["vendor/three"][1]) if asset(web_dir, "vendor/three", n) is None
+    ]
+    if not absent:
+        return None
+    return (
+        f"three.js is not installed ({', '.join(absent)} missing under "
+        f"{web_dir / ASSETS['vendor/three'][0]}): the 3D view cannot load. Install it with "
+        f"`npm ci` in {web_dir} (or ./scripts/setup.sh, which needs npm); the REST API, "
+        f"/docs and the WebSocket work without it"
+    )
+
+
 def router_for(web_dir: Path) -> APIRouter:
     router = APIRouter(include_in_schema=False)
+    lacking = missing(web_dir)
+    if lacking:
+        log.warning("the page at / will not draw: %s", lacking)
 
     @router.get("/")
     async def index() -> Response:
         page = web_dir / "index.html"
         if not page.exists():
             return JSONResponse({"detail": "the web page is not installed"}, status_code=404)
+        if lacking:
+            # Said by the page itself, without a script (the module that would draw never loads).
+            notice = f'<p id="missing" class="missing" role="alert">{html.escape(lacking)}</p>'
+            text = page.read_text().replace("<body>", f"<body>\n  {notice}", 1)
+            return HTMLResponse(text, headers={"Cache-Control": "no-store"})
         return FileResponse(page, headers={"Cache-Control": "no-store"})
 
     @router.get("/docs")
