@@ -64,7 +64,9 @@ class Greenhouse:
             now = time.monotonic()
             for state in self.nodes.values():
                 fields = step(state, now - start, now - last, self.climate)
-                msg = GreenhouseTelemetry(node=state.node, seq=state.seq, t_ns=now_ns(), **fields)  # type: ignore[arg-type]
+                # Marked in the payload: what a subscriber sees is never taken for a sensor's.
+                head = {"node": state.node, "seq": state.seq, "t_ns": now_ns()}
+                msg = GreenhouseTelemetry.model_validate({**head, **fields, "source": "synthetic"})
                 await bus.publish(GREENHOUSE_TELEMETRY, msg, node=state.node)
             last = now
             await asyncio.sleep(self.settings.period_s)

@@ -26,6 +26,11 @@ class GreenhouseTelemetry(Message):
     )
     led_pct: Pct | None = None
     fan_on: bool | None = None
+    source: Literal["sensor", "synthetic"] | None = Field(
+        default=None,
+        description="where the values come from: a node's sensors, or a simulator "
+        "(`synthetic`, never to be taken for measurements); absent from nodes that do not say",
+    )
 
 
 class GreenhouseCommand(Message):

@@ -74,6 +74,8 @@ async def test_publishes_telemetry_and_obeys_commands(make_bus: BusFactory) -> N
             while not any(m.node == "gh-node-1" and m.fan_on for m in seen):
                 await asyncio.sleep(0.02)
         assert not any(m.node == "gh-node-2" and m.fan_on for m in seen)
+        # Marked synthetic in the payload itself, not only in the simulator's log.
+        assert {m.source for m in seen} == {"synthetic"}
     finally:
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
