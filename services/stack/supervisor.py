@@ -1,5 +1,6 @@
 """Runs the stack's processes: logs to files, reports and restarts a process that dies,
-stops everything in reverse order on request (SIGTERM, then SIGKILL after a grace period)."""
+stops everything in reverse order on request (SIGTERM, then SIGKILL after a grace period that
+grows with the machine's load; a child still writing its log gets as long again)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import ctypes
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable, Collection
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -104,23 +106,80 @@ class Supervisor:
         """Stop in reverse order: all signalled at once, or (`one_by_one`) each only after
         the one started after it has exited, so nothing downstream is cut off mid-flight."""
         self.stopping = True
+        grace = scaled_grace(self.grace_s)
+        signalled: dict[str, tuple[float, int]] = {}  # name → (when, its log's size then)
+
+        def term(child: Child) -> None:
+            assert child.proc is not None
+            signalled[child.spec.name] = (time.monotonic(), _size(child.log))
+            _signal_group(child.proc, signal.SIGTERM)
+
         if not one_by_one:
             for child in reversed(self.children):
                 if child.proc and child.proc.returncode is None:
-                    _signal_group(child.proc, signal.SIGTERM)
+                    term(child)
         for child in reversed(self.children):
             if child.proc and child.proc.returncode is None:
                 if one_by_one:
-                    _signal_group(child.proc, signal.SIGTERM)
-                try:
-                    await asyncio.wait_for(child.proc.wait(), self.grace_s)
-                except TimeoutError:
-                    self.say(f"! {child.spec.name} ignored SIGTERM for {self.grace_s} s: killed")
-                    _signal_group(child.proc, signal.SIGKILL)
-                    await child.proc.wait()
+                    term(child)
+                await self._await_exit(child, grace, *signalled[child.spec.name])
         for w in self._watchers:
             w.cancel()
         await asyncio.gather(*self._watchers, return_exceptions=True)
+
+    async def _await_exit(self, child: Child, grace: float, t0: float, size0: int) -> None:
+        """Until a SIGTERMed child exits. One that is still writing its log when the grace is
+        up is stopping, only slowly (a loaded machine): it gets as long again, and is said to
+        have stopped slowly; only a silent one, or one still not done after that, is killed."""
+        assert child.proc is not None
+        name = child.spec.name
+        for attempt in range(2):
+            try:
+                code = await asyncio.wait_for(child.proc.wait(), grace)
+            except TimeoutError:
+                if attempt == 0 and _size(child.log) > size0:
+                    self.say(
+                        f"… {name} still stopping after {grace:.0f} s; waiting {grace:.0f} s more"
+                    )
+                    continue
+                took = time.monotonic() - t0
+                if attempt == 0:
+                    self.say(f"! {name} ignored SIGTERM for {took:.1f} s (said nothing): killed")
+                else:
+                    self.say(f"! {name} was still stopping after {took:.1f} s: killed")
+                _signal_group(child.proc, signal.SIGKILL)
+                await child.proc.wait()
+                return
+            took = time.monotonic() - t0
+            if took > self.grace_s:
+                how = {0: "cleanly", -signal.SIGTERM: "on SIGTERM"}.get(code, f"with status {code}")
+                self.say(f"· {name} stopped slowly but {how} ({took:.1f} s, {_load()})")
+            return
+
+
+def scaled_grace(grace_s: float, load1: float | None = None, cpus: int | None = None) -> float:
+    """The stop grace, longer on a loaded machine: × the 1-minute load per core, 1× to 6×."""
+    if load1 is None:
+        try:
+            load1 = os.getloadavg()[0]
+        except OSError:
+            return grace_s
+    per_core = load1 / max(1, cpus or os.cpu_count() or 1)
+    return grace_s * min(6.0, max(1.0, per_core))
+
+
+def _load() -> str:
+    try:
+        return f"load {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+    except OSError:
+        return "load unknown"
+
+
+def _size(path: Path) -> int:
+    try:
+        return path.stat().st_size
+    except OSError:
+        return 0
 
 
 def _die_with_parent() -> None:
