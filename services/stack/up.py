@@ -110,6 +110,7 @@ def write_credentials(
     protocol: str,
     passwords: Mapping[str, str],
     tokens: Mapping[str, str],
+    twin_url: str,
 ) -> None:
     """The demo's broker logins and twin tokens, as a shell file (`set -a; . FILE; set +a`),
     readable by its owner only (mode 0600)."""
@@ -119,6 +120,7 @@ def write_credentials(
         f"GREENTWIN_MQTT_PORT={port}",
         f"GREENTWIN_MQTT_SITE={site}",
         f"GREENTWIN_MQTT_PROTOCOL={protocol}",
+        f"GREENTWIN_TWIN_URL={twin_url}",
         f"GREENTWIN_OPERATOR_PASSWORD={shlex.quote(passwords['operator'])}",
         f"GREENTWIN_ADMIN_PASSWORD={shlex.quote(passwords['greentwin_admin'])}",
         *(f"GREENTWIN_{r.upper()}_TOKEN={shlex.quote(t)}" for r, t in tokens.items()),
@@ -334,7 +336,16 @@ async def _up(
     else:
         say(f"✓ all {len(names)} up in {time.monotonic() - started:.1f} s")
     creds = run_dir / "credentials.env"
-    write_credentials(creds, broker.host, broker.port, site, protocol, passwords, tokens)
+    write_credentials(
+        creds,
+        broker.host,
+        broker.port,
+        site,
+        protocol,
+        passwords,
+        tokens,
+        f"http://127.0.0.1:{cfg.twin_port}",
+    )
     for line in handover(procs, cfg, tokens, creds):
         say(line)
     say(f"  logs: {run_dir / 'logs'}   stop: Ctrl-C")

@@ -99,6 +99,13 @@ def _sourced(creds: Path, command: str, timeout: float = 30) -> subprocess.Compl
     )
 
 
+def _quickstart_block(heading: str) -> str:
+    """The first shell block under `heading` in docs/quickstart.md."""
+    doc = (REPO_ROOT / "docs" / "quickstart.md").read_text()
+    section = doc[doc.index(heading) :]
+    return section.split("```\n", 2)[1]
+
+
 def _printed(text: str, label: str) -> str:
     m = re.search(rf"^\s*{re.escape(label)}\s+(.+?)(?:\s{{3}}\(.*\))?$", text, re.M)
     assert m, f"no {label!r} line in:\n{text}"
@@ -144,24 +151,15 @@ def test_the_quickstart_walk_uses_only_what_greentwin_up_prints() -> None:
                 got = _sourced(creds, f"{sub} -C 1 -W 10")
                 assert got.returncode == 0, got.stdout + got.stderr
                 assert got.stdout.startswith("greentwin/gh1/"), got.stdout
-            # Switch mode over REST: the mode's ETag as If-Match, an admin token.
-            admin = _sourced(creds, 'printf %s "$GREENTWIN_ADMIN_TOKEN"').stdout
+            # Switch mode over REST, exactly as docs/quickstart.md says (curl, the mode's ETag
+            # as If-Match, the admin token from the credentials file).
+            got = _sourced(creds, _quickstart_block("## 4."))
+            assert got.returncode == 0, got.stdout + got.stderr
+            assert json.loads(got.stdout)["mode"] == "Digital2Digital", got.stdout
             req = urllib.request.Request(
                 base + "api/v1/mode", headers={"Authorization": f"Bearer {viewer}"}
             )
             with urllib.request.urlopen(req, timeout=10) as r:
-                etag = r.headers["ETag"]
-            put = urllib.request.Request(
-                base + "api/v1/mode",
-                data=json.dumps({"mode": "Digital2Digital"}).encode(),
-                method="PUT",
-                headers={
-                    "Authorization": f"Bearer {admin}",
-                    "If-Match": etag,
-                    "Content-Type": "application/json",
-                },
-            )
-            with urllib.request.urlopen(put, timeout=10) as r:
                 assert json.loads(r.read())["mode"] == "Digital2Digital"
             # The e-stop, as printed (`greentwin` is this checkout's CLI).
             estop = _printed(text, "stop the arm:")
