@@ -277,7 +277,11 @@ async def _up(
     broker_at = pick("the MQTT broker", "broker")
     twin_at = pick("the twin's page and REST API", "twin")
     probe_at = pick("the latency probe's /metrics", "probe")
-    nodered_at = pick("Node-RED", "nodered") if nodered else ports["nodered"]
+    # Node-RED's port matters only where it will start (plan(): asked for and installed).
+    nodered_starts = (
+        nodered and (REPO_ROOT / "nodered" / "node_modules" / ".bin" / "node-red").exists()
+    )
+    nodered_at = pick("Node-RED", "nodered") if nodered_starts else ports["nodered"]
     if use_mosquitto:
         broker = MosquittoBroker(run_dir / "broker", port=broker_at)
         broker.start()
