@@ -5,4 +5,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-exec .venv/bin/greentwin up "$@"
+# A demo must come up: a port already taken (Debian's mosquitto package starts its own broker
+# on 1883) is replaced by a free one, and `greentwin up` prints which and why.
+exec .venv/bin/greentwin up --allow-other-ports "$@"
