@@ -96,6 +96,9 @@ class Bus:
         self._password = password
         self._version = version
         self._subs: list[_Subscription[Any]] = []
+        # topic → (lane, catalogue name): the inbox asks for every message it receives (and
+        # for every one a flood supersedes), so the filters are matched once per topic.
+        self._routes: dict[str, tuple[Lane | None, str]] = {}
         self._hooks: list[Hook] = []
         self._client: aiomqtt.Client | None = None
         self._inflight: set[asyncio.Task[bool]] = set()
@@ -131,6 +134,7 @@ class Bus:
         """
         topic_filter = spec.filter(site or self.site, **params)
         self._subs.append(_Subscription(spec, topic_filter, handler, observe))
+        self._routes.clear()
         client = self._client
         if client is not None and self.connected.is_set():
             # Registered while connected: subscribe now (registrations made before the
@@ -141,6 +145,7 @@ class Bus:
     def unsubscribe(self, topic_filter: str) -> None:
         """Stop handling (and receiving) a filter registered with `subscribe`."""
         self._subs = [x for x in self._subs if x.filter != topic_filter]
+        self._routes.clear()
         client = self._client
         if client is not None and self.connected.is_set():
             self._spawn(self._unsubscribe_late(client, topic_filter))
@@ -287,18 +292,27 @@ class Bus:
         )
 
     def _route(self, topic: str) -> Lane | None:
+        return self._route_of(topic)[0]
+
+    def _route_of(self, topic: str) -> tuple[Lane | None, str]:
+        got = self._routes.get(topic)
+        if got is not None:
+            return got
         best: Lane | None = None
+        name = "unknown"
+        t = aiomqtt.Topic(topic)
         for sub in self._subs:
-            if aiomqtt.Topic(topic).matches(sub.filter):
+            if t.matches(sub.filter):
                 lane: Lane = "stream" if sub.observe and sub.spec.lane == "data" else sub.spec.lane
                 if best is None or _LANE_ORDER[lane] < _LANE_ORDER[best]:
-                    best = lane
-        return best
+                    best, name = lane, sub.spec.name
+        if len(self._routes) >= 2 * self.settings.inbox_data_topics_max:
+            self._routes.clear()  # topics come from the broker: bound what is remembered
+        self._routes[topic] = (best, name)
+        return best, name
 
     def _dropped_on_receipt(self, topic: str, reason: str) -> None:
-        name = next(
-            (x.spec.name for x in self._subs if aiomqtt.Topic(topic).matches(x.filter)), "unknown"
-        )
+        name = self._route_of(topic)[1]
         metrics.DROPPED.labels(self.service, name, reason).inc()
         if reason != "superseded":  # latest-wins is the design, not an event
             self._sampled(logging.WARNING, "message_dropped", name, reason, topic=topic)
