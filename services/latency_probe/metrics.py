@@ -100,6 +100,18 @@ REJECTED = Counter(
     "Messages the probe could not use (impossible stamps, unknown echoes).",
     ["topic", "reason"],
 )
+STARVED = Counter(
+    "greentwin_probe_starved_stages",
+    "Stage delays not recorded because they would be the probe's own wait (its loop stalled "
+    "between the sender's stamp and its receipt, or the twin published before the probe got "
+    "the sample): topic, and the stage left out (network into the probe, twin_update).",
+    ["topic", "stage"],
+)
+LOOP_LAG = Histogram(
+    "greentwin_probe_loop_lag_seconds",
+    "How late the probe's own event loop ran its heartbeat (its starvation).",
+    buckets=MS_BUCKETS_S,
+)
 PEER_RECONNECTS = Counter(
     "greentwin_probe_peer_reconnects",
     "Services seen going offline and coming back (their status topic).",

@@ -6,8 +6,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
-from collections.abc import Callable, Mapping
-from functools import partial
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 
 from services.latency_probe import metrics
@@ -22,13 +21,15 @@ from services.latency_probe.stages import (
     one_way_ms,
     twin_update_ms,
 )
-from services.latency_probe.tracker import GloveTrack
+from services.latency_probe.starvation import LoopWatch
+from services.latency_probe.tracker import GloveTrack, Receipt
 from shared.logs import event
 from shared.mqtt import Bus
 from shared.schemas import (
     JOINTS,
     GloveSample,
     HandAngles,
+    Hop,
     LatencyEstimate,
     Prediction,
     ServiceStatus,
@@ -65,6 +66,8 @@ class Probe:
         self._aligned_at = 0.0
         self._status: dict[str, str] = {}
         self._warned: dict[str, int] = {}
+        self._starved_logged = 0
+        self.watch = LoopWatch(tick_ms=settings.loop_tick_ms, stall_ms=settings.starved_ms)
         self.rec = Recorder(Path(settings.record_dir) if settings.record_dir else None)
         self.sync = ClockSync(bus, settings, self.clock, self.rec, self._reject)
         self.estimators = self.sync.estimators
@@ -120,12 +123,16 @@ class Probe:
         )
         if stages is None:
             return
+        sent, waited = self._receipt_wait(sample.hops, rx)
+        stages = self._drop_own_wait("glove_sample", stages, waited)
         for d in stages:
             metrics.observe(d)
             self.rec.row(
                 "stages", rx, sample.glove, sample.seq, d.stage, d.link, d.ms, d.uncertainty_ms
             )
         net = one_way_ms(stages)
+        if net is not None and not net.link.endswith(f">{PROBE}"):
+            net = None  # the probe's own receipt was dropped: no one-way figure of it
         if net is not None:
             metrics.ONE_WAY.labels(sample.glove).observe(max(net.ms, 0.0) / 1e3)
             track.add_latency(net.ms)
@@ -143,7 +150,7 @@ class Probe:
                 track.horizon_ms,
                 eff,
             )
-        track.remember_rx(sample.seq, rx)
+        track.remember_rx(sample.seq, rx, sent, waited)
         first = sample.hops[0].service if sample.hops else PROBE
         try:
             off, _ = self.clock_of(first)
@@ -169,6 +176,10 @@ class Probe:
                 pred.t_sense_ns, pred.hops, rx, clock_of=self.clock_of, skip_hops=n_sample_hops
             ),
         )
+        if stages is not None:
+            stages = self._drop_own_wait(
+                "glove_predicted", stages, self._receipt_wait(pred.hops, rx)[1]
+            )
         for d in stages or ():
             metrics.observe(d)
             self.rec.row(
@@ -229,10 +240,10 @@ class Probe:
             if seq is None or seq == track.twin_real_seq:
                 continue
             track.twin_real_seq = seq
-            rx = track.sample_rx.get(seq)
-            if rx is None:
+            receipt = track.sample_rx.get(seq)
+            if receipt is None:
                 continue
-            stages = self._stages("twin_state", partial(self._twin_update, state.t_ns, rx))
+            stages = self._twin_stages(state.t_ns, receipt)
             for d in stages or ():
                 metrics.observe(d)
                 self.rec.row(
@@ -241,6 +252,86 @@ class Probe:
 
     def _twin_update(self, twin_t_ns: int, sample_rx_ns: int) -> list[StageDelay]:
         return [twin_update_ms(twin_t_ns, sample_rx_ns, clock_of=self.clock_of)]
+
+    def _twin_stages(self, twin_t_ns: int, receipt: Receipt) -> list[StageDelay] | None:
+        """The twin's update delay from the probe's receipt of the sample it shows, unless that
+        receipt was late by the probe's own wait (then it says nothing about the twin)."""
+        if receipt.waited_ms > self.s.starved_ms:
+            self._starved("twin_state", "twin_update", receipt.waited_ms)
+            return None
+        try:
+            return self._twin_update(twin_t_ns, receipt.rx_ns)
+        except ClockUnknown as exc:
+            self._reject("twin_state", "clock_unknown", peer=str(exc))
+            return None
+        except ClockError as exc:
+            # The twin published before the probe received the sample. If the twin's stamp is
+            # still after the sample's own last publish (the peer's stamps agree), the probe's
+            # receipt was late, not the stamps wrong: the probe was behind.
+            if receipt.sent_ns is not None and self._after_sent(twin_t_ns, receipt.sent_ns):
+                self._starved("twin_state", "twin_update", receipt.waited_ms, detail=str(exc))
+            else:
+                self._reject("twin_state", "negative_delay", detail=str(exc))
+            return None
+
+    def _after_sent(self, twin_t_ns: int, sent_ns: int, tolerance_ms: float = 0.5) -> bool:
+        try:
+            off, unc = self.clock_of("twin_state")
+        except ClockUnknown:
+            return False
+        return (twin_t_ns - off) - sent_ns >= -(unc / 1e6 + tolerance_ms) * 1e6
+
+    def _receipt_wait(self, hops: Sequence[Hop], rx_ns: int) -> tuple[int | None, float]:
+        """The message's last publish on the probe's clock, and how much of the time from it
+        to the probe's receipt the probe's own loop was stalled."""
+        if not hops:
+            return None, self.watch.ongoing_ms(rx_ns)
+        last = hops[-1]
+        try:
+            off, _ = self.clock_of(last.service)
+        except ClockUnknown:
+            return None, self.watch.ongoing_ms(rx_ns)
+        sent = int(last.tx_ns - off)
+        return sent, self.watch.waited_ms(sent, rx_ns)
+
+    def _drop_own_wait(
+        self, topic: str, stages: list[StageDelay], waited_ms: float
+    ) -> list[StageDelay]:
+        """Without the network stage into the probe when the probe itself waited for it."""
+        if waited_ms <= self.s.starved_ms:
+            return stages
+        last = stages[-1] if stages else None
+        if last is None or last.stage != "network" or not last.link.endswith(f">{PROBE}"):
+            return stages
+        self._starved(topic, "network", waited_ms)
+        return stages[:-1]
+
+    def _starved(self, topic: str, stage: str, waited_ms: float, **fields: object) -> None:
+        """A stage not recorded because it would be the probe's own wait: counted, and one log
+        line per hundred."""
+        metrics.STARVED.labels(topic, stage).inc()
+        n = self._starved_logged
+        self._starved_logged = n + 1
+        if n % 100 == 0:
+            event(
+                log,
+                logging.WARNING,
+                "probe_starved",
+                topic=topic,
+                stage=stage,
+                waited_ms=round(waited_ms, 3),
+                loop_lag_max_ms=round(self.watch.max_lag_ms, 3),
+                count=n + 1,
+                **fields,
+            )
+
+    async def watch_loop(self) -> None:
+        """The heartbeat: how late the probe's own loop runs (`starvation.py`)."""
+        self.watch.start(self.clock.now_ns())
+        while True:
+            await asyncio.sleep(self.s.loop_tick_ms / 1e3)
+            lag_ms = self.watch.tick(self.clock.now_ns())
+            metrics.LOOP_LAG.observe(lag_ms / 1e3)
 
     async def on_status(self, status: ServiceStatus, params: Mapping[str, str]) -> None:
         # Keyed by the topic (user and instance, bound to the credential by the ACL).
@@ -348,5 +439,7 @@ async def run(bus: Bus, settings: ProbeSettings, clock: Clock | None = None) -> 
         async with asyncio.TaskGroup() as tg:
             tg.create_task(probe.ping_loop(), name="latency_probe.ping")
             tg.create_task(probe.estimate_loop(), name="latency_probe.estimate")
+            if settings.observe:
+                tg.create_task(probe.watch_loop(), name="latency_probe.watch")
     finally:
         probe.rec.close()

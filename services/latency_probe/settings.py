@@ -50,6 +50,14 @@ class ProbeSettings(ServiceSettings):
     late_after_ms: Annotated[float, Field(gt=0.0, le=60_000.0)] = Field(
         200.0, description="a sample older than this on arrival counts as late"
     )
+    loop_tick_ms: Annotated[float, Field(gt=0.0, le=1000.0)] = Field(
+        10.0, description="period of the heartbeat that measures the probe's own loop lag"
+    )
+    starved_ms: Annotated[float, Field(ge=0.0, le=10_000.0)] = Field(
+        5.0,
+        description="a heartbeat this late is a stall of the probe's loop; a stage whose "
+        "interval overlaps stalls by more than this is the probe's own wait and not recorded",
+    )
     clock_offset_ms: float = Field(
         0.0, description="testing only: pretend this host's clock is off by this much"
     )

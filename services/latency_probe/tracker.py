@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -12,6 +12,12 @@ from services.latency_probe.alignment import Alignment, best_lag
 
 SeqEvent = Literal["ok", "first", "duplicate", "out_of_order", "restart"]
 RESTART_GAP = 10_000  # a jump back this far is a restarted sender, not a late message
+
+
+class Receipt(NamedTuple):
+    rx_ns: int
+    sent_ns: int | None
+    waited_ms: float
 
 
 @dataclass
@@ -26,7 +32,10 @@ class GloveTrack:
     true_v: deque[tuple[float, ...]] = field(default_factory=deque)
     shown_t: deque[float] = field(default_factory=deque)
     shown_v: deque[tuple[float, ...]] = field(default_factory=deque)
-    sample_rx: OrderedDict[int, int] = field(default_factory=OrderedDict)
+    # seq → the probe's receipt of that sample: (rx_ns, sent_ns, waited_ms): its receipt, its
+    # last hop's publish on the probe's clock (None without hops), and how much of the time
+    # between the two the probe's own loop was stalled (starvation.py)
+    sample_rx: OrderedDict[int, Receipt] = field(default_factory=OrderedDict)
     twin_real_seq: int | None = None
     aligned: Alignment | None = None  # the latest measured lag (recomputed every few s)
 
@@ -57,8 +66,10 @@ class GloveTrack:
         self._push(self.shown_t, t_ms)
         self._push(self.shown_v, values)
 
-    def remember_rx(self, seq: int, rx_ns: int) -> None:
-        self.sample_rx[seq] = rx_ns
+    def remember_rx(
+        self, seq: int, rx_ns: int, sent_ns: int | None = None, waited_ms: float = 0.0
+    ) -> None:
+        self.sample_rx[seq] = Receipt(rx_ns, sent_ns, waited_ms)
         while len(self.sample_rx) > 512:
             self.sample_rx.popitem(last=False)
 

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import asyncio
+import time
+
 from services.latency_probe import metrics
 from services.latency_probe.service import Probe
 from services.latency_probe.settings import ProbeSettings
+from services.latency_probe.starvation import LoopWatch
 from shared.mqtt import Bus
-from shared.schemas import GloveSample, HandAngles, Hop, now_ns
+from shared.schemas import GloveSample, HandAngles, HandView, Hop, TwinState, now_ns
 from shared.settings import BusSettings
 
 HAND = HandAngles(thumb=10, index=20, middle=30, ring=40, little=45, palm_x=-12.5, palm_y=80)
@@ -55,3 +59,92 @@ async def test_glove_ids_are_bounded() -> None:
         await p.on_sample(sample(g, 0), {})
     assert sorted(p.gloves) == ["a", "b"]
     assert count("glove_sample", "too_many_gloves") == before + 2
+
+
+# -- the probe's own starvation (issue 17) ------------------------------------------------------
+
+
+def starved(topic: str, stage: str) -> float:
+    return float(metrics.STARVED.labels(topic, stage)._value.get())
+
+
+def twin_state(glove: str, seq: int, t_ns: int) -> TwinState:
+    hand = HandView(glove=glove, real=HAND, real_seq=seq, shown="real", real_t_sense_ns=t_ns)
+    return TwinState(version=seq + 1, t_ns=t_ns, mode="Real2Digital", hands=(hand,))
+
+
+def stamped_now(glove: str, seq: int) -> GloveSample:
+    t = now_ns()
+    hop = Hop(service="glove_ingest", rx_ns=t - 1_000_000, tx_ns=t)
+    return GloveSample(
+        glove=glove, seq=seq, t_sense_ns=t - 2_000_000, hand=HAND, source="replay", hops=(hop,)
+    )
+
+
+def test_loop_watch_counts_only_the_stalled_part_of_an_interval() -> None:
+    w = LoopWatch(tick_ms=10, stall_ms=5)
+    ms = 1_000_000
+    w.start(0)
+    assert w.tick(11 * ms) == 1.0  # 1 ms late: no stall
+    assert w.waited_ms(0, 21 * ms) == 0.0
+    assert w.tick(121 * ms) == 100.0  # due at 21 ms, woke at 121 ms: a stall of 100 ms
+    assert w.waited_ms(0, 130 * ms) == 100.0
+    assert w.waited_ms(101 * ms, 130 * ms) == 20.0  # only its tail overlaps
+    assert w.waited_ms(122 * ms, 130 * ms) == 0.0  # after it
+    # a stall still in progress: the heartbeat is overdue when the handler runs
+    assert w.ongoing_ms(131 * ms) == 0.0
+    assert w.waited_ms(125 * ms, 231 * ms) == 100.0  # due at 131 ms, overdue by 100
+    assert w.max_lag_ms == 100.0
+
+
+async def test_a_starved_probe_does_not_call_its_own_wait_a_negative_twin_update() -> None:
+    """The probe's loop is blocked while a sample and the twin state showing it queue up: its
+    late receipt of the sample must not become a negative twin_update nor a network delay."""
+    p = probe()
+    watch = asyncio.create_task(p.watch_loop())
+    try:
+        await asyncio.sleep(0.05)  # a few heartbeats
+        neg = count("twin_state", "negative_delay")
+        s_twin, s_net = starved("twin_state", "twin_update"), starved("glove_sample", "network")
+        s = stamped_now("st1", 1)
+        state = twin_state("st1", 1, s.hops[0].tx_ns + 2_000_000)  # the twin: 2 ms later
+        time.sleep(0.08)  # noqa: ASYNC251 (on purpose: the probe's loop is starved for 80 ms)
+        await p.on_sample(s, {})
+        await p.on_twin(state, {})
+        assert count("twin_state", "negative_delay") == neg
+        assert starved("twin_state", "twin_update") == s_twin + 1
+        assert starved("glove_sample", "network") == s_net + 1
+        assert not p.link_track.one_way_ms  # 80 ms of the probe's own wait: not a latency
+        assert p.gloves["st1"].sample_rx[1].waited_ms >= 50.0
+
+        # the loop runs again: the next sample's stages are recorded as before
+        await asyncio.sleep(0.05)
+        s2 = stamped_now("st1", 2)
+        await p.on_sample(s2, {})
+        assert len(p.link_track.one_way_ms) == 1
+        rx = p.gloves["st1"].sample_rx[2].rx_ns
+        before = metrics.STAGE_DELAY.labels("twin_update", "twin_state")._sum.get()
+        await p.on_twin(twin_state("st1", 2, rx + 3_000_000), {})
+        after = metrics.STAGE_DELAY.labels("twin_update", "twin_state")._sum.get()
+        assert 0.002 < after - before < 0.004
+    finally:
+        watch.cancel()
+
+
+async def test_late_receipt_without_a_stall_is_told_apart_by_the_peers_own_stamps() -> None:
+    p = probe()  # no heartbeat running: no stall measured
+    s = stamped_now("st2", 1)
+    await asyncio.sleep(0.01)  # the probe's receipt comes 10 ms after the ingest's publish
+    await p.on_sample(s, {})
+    neg, st = count("twin_state", "negative_delay"), starved("twin_state", "twin_update")
+    # the twin published 1 ms after the sample left glove_ingest: before the probe's receipt,
+    # after the sample existed; the probe was behind, the stamps are right
+    await p.on_twin(twin_state("st2", 1, s.hops[0].tx_ns + 1_000_000), {})
+    assert (count("twin_state", "negative_delay"), starved("twin_state", "twin_update")) == (
+        neg,
+        st + 1,
+    )
+    # a twin stamp before the sample was even published: the stamps are wrong
+    await p.on_sample(stamped_now("st2", 2), {})
+    await p.on_twin(twin_state("st2", 2, now_ns() - 50_000_000), {})
+    assert count("twin_state", "negative_delay") == neg + 1

@@ -44,6 +44,16 @@ def wait_http(url: str, deadline: float) -> bytes:
     raise AssertionError(f"{url} never answered: {last}")
 
 
+def _value(text: bytes, name: str, **labels: str) -> float:
+    """A series' value in an exposition, its labels in any order (0 when it is not there)."""
+    want = {f'{k}="{v}"' for k, v in labels.items()}
+    for line in text.decode().splitlines():
+        head, _, value = line.rpartition(" ")
+        if head.startswith(name + "{") and set(head[len(name) + 1 : -1].split(",")) == want:
+            return float(value)
+    return 0.0
+
+
 async def test_prometheus_scrapes_the_probe(
     mosquitto: MosquittoBroker, make_bus: BusFactory, site: str, tmp_path: Path
 ) -> None:
@@ -84,8 +94,17 @@ async def test_prometheus_scrapes_the_probe(
         await asyncio.sleep(0.5)
 
         text = await asyncio.to_thread(get, f"http://127.0.0.1:{metrics_port}/metrics")
-        series = b'greentwin_stage_delay_seconds_count{link="glove_ingest>latency_probe",'
-        assert series + b'stage="network"} 60.0' in text
+        network = _value(
+            text,
+            "greentwin_stage_delay_seconds_count",
+            link="glove_ingest>latency_probe",
+            stage="network",
+        )
+        # a sample the probe itself waited for (its loop stalled) is counted as starved instead
+        starved = _value(
+            text, "greentwin_probe_starved_stages_total", topic="glove_sample", stage="network"
+        )
+        assert network > 0 and network + starved == 60.0, (network, starved)
         check = await asyncio.to_thread(
             subprocess.run,
             ["promtool", "check", "metrics"],
@@ -133,7 +152,7 @@ async def test_prometheus_scrapes_the_probe(
             + (tmp_path / "prometheus.log").read_text()[-2000:]
         )
         value = result[0]["value"]
-        assert float(value[1]) == 60.0  # type: ignore[index]
+        assert float(value[1]) == network  # type: ignore[index]
         assert result[0]["metric"]["link"] == "glove_ingest>latency_probe"  # type: ignore[index]
         # a histogram quantile through PromQL works on our buckets
         buckets = 'greentwin_stage_delay_seconds_bucket{stage="encoding"}'
