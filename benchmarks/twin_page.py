@@ -1,7 +1,7 @@
 """The page's scene-update time in Debian's headless Chromium (the paper's Figure 8 "update
 of the 3D scene"), while a real take is replayed through the bus at 50 Hz.
 
-    .venv/bin/python benchmarks/twin_page.py [--seconds 20] [--gloves 1]
+    .venv/bin/python benchmarks/twin_page.py [--seconds 20] [--gloves 1] [--screenshot PNG]
 
 scene update = apply one state to the scene graph + one renderer.render() call, timed in the
 page with performance.now(). Chromium runs with --disable-gpu, so WebGL is SwiftShader (CPU):
@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from playwright.async_api import async_playwright
 from twin_harness import VIEWER, pct, publish_samples, stack
 
-from services.stack.browser import HEADLESS_ARGS, chromium_binary
+from services.stack.browser import HEADLESS_ARGS, chromium_binary, screenshot
 from shared.mqtt import hold
 
 READY = "Boolean(window.greentwin && window.greentwin.applied)"
@@ -42,6 +42,7 @@ async def main() -> None:
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--gloves", type=int, default=1)
     ap.add_argument("--sync", action="store_true", help="read a pixel back after each render")
+    ap.add_argument("--screenshot", type=Path, help="save the page as PNG at the end")
     args = ap.parse_args()
     with stack() as st:
         pub = st.bus("bench-glove", "glove_ingest")
@@ -74,6 +75,9 @@ async def main() -> None:
                 "(() => { const g = window.greentwin; return {scene: g.sceneMs, frame: g.frameMs,"
                 " apply: g.applyMs, render: g.renderMs, lag: g.lagMs, applied: g.applied}; })()"
             )
+            shot = None
+            if args.screenshot is not None:  # the same helper as the tests (bounded, fallback)
+                shot = await screenshot(page, args.screenshot)
             await browser.close()
         pub_task.cancel()
         await asyncio.gather(pub_task, return_exceptions=True)
@@ -89,6 +93,8 @@ async def main() -> None:
     print(line("  renderer.render()", data["render"]))
     print(line("frame interval (rAF)", data["frame"]))
     print(line("sample published → shown in page", data["lag"]))
+    if shot is not None:
+        print(f"\nscreenshot: {args.screenshot} ({shot} capture)")
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from services.stack.browser import HEADLESS_ARGS, chromium_binary
+from services.stack.browser import HEADLESS_ARGS, chromium_binary, screenshot
 from shared.armmodel.model import QposMap
 from shared.armmodel.scene import default_scene
 from shared.armmodel.world import build_world
@@ -82,7 +82,7 @@ async def test_the_page_draws_the_mjcf_arm_and_the_scene_and_marks_a_refusal(
             text = await page.locator("#collision").text_content()
             assert text == "refused: jaw_left would hit tray_1 (-3 mm)"
             ARTIFACTS.mkdir(exist_ok=True)
-            await page.screenshot(path=str(ARTIFACTS / "physics_page.png"))
+            await screenshot(page, ARTIFACTS / "physics_page.png")
             await arm.publish(ARM_STATE, state(3), arm="arm1")
             await wait_js(page, "window.greentwin.collision === null", 10)
         finally:

@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 
 from services.stack.broker import MosquittoBroker
-from services.stack.browser import HEADLESS_ARGS, chromium_binary
+from services.stack.browser import HEADLESS_ARGS, chromium_binary, screenshot
 from services.twin_state.api import WEB_DIR
 from shared.schemas import ArmCommand, Prediction, now_ns
 from shared.topics import ARM_COMMAND, GLOVE_PREDICTED, TWIN_ARM_TARGET
@@ -135,7 +135,7 @@ async def test_page_follows_a_real_recording_switches_mode_and_moves_the_arm(
             assert {"mode", "arm_target"} <= {h["kind"] for h in history}
             ARTIFACTS.mkdir(exist_ok=True)
             shot = ARTIFACTS / "twin_page.png"
-            await page.screenshot(path=str(shot))
+            await screenshot(page, shot)
             assert shot.stat().st_size > 10_000
             assert await page.evaluate("window.greentwin.webgl") is True
         finally:
@@ -219,7 +219,7 @@ async def test_a_real_recording_moves_hand_and_arm_through_the_real_arm_commande
                 # Digital2Digital: the arm moved in the servo model; nothing went to hardware.
                 assert len(commands) == before
                 ARTIFACTS.mkdir(exist_ok=True)
-                await page.screenshot(path=str(ARTIFACTS / "twin_page_arm_commander.png"))
+                await screenshot(page, ARTIFACTS / "twin_page_arm_commander.png")
             finally:
                 await browser.close()
     finally:
