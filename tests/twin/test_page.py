@@ -18,7 +18,7 @@ from services.stack.broker import MosquittoBroker
 from services.stack.browser import HEADLESS_ARGS, chromium_binary, screenshot
 from services.twin_state.api import WEB_DIR
 from shared.schemas import ArmCommand, Prediction, now_ns
-from shared.topics import ARM_COMMAND, GLOVE_PREDICTED, TWIN_ARM_TARGET
+from shared.topics import ARM_COMMAND, GLOVE_PREDICTED, GLOVE_SAMPLE, TWIN_ARM_TARGET
 from tests.conftest import BusFactory
 from tests.twin.conftest import ADMIN, TwinFactory
 from tests.twin.replay import ServoModelArm, hand_at, replay, take
@@ -141,6 +141,63 @@ async def test_page_follows_a_real_recording_switches_mode_and_moves_the_arm(
         finally:
             await browser.close()
     assert errors == []
+
+
+@pytest.mark.slow
+async def test_display_lag_is_charted_for_new_samples_only(
+    start_twin: TwinFactory, make_bus: BusFactory, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 17: while the hand is frozen (the glove's sample re-sent with new seqs and its old
+    sense time, as a deduplicating or holding source does, or states that change something
+    else), the page's display lag must not grow: a gap on the chart, the text says 'held'."""
+    # the re-sent samples below are older than the default 100 ms age limit: a twin far from
+    # the glove (the limit's own description) takes them
+    monkeypatch.setenv("GREENTWIN_MQTT_MAX_AGE_MS", "10000")
+    twin = await start_twin(state_rate_hz=50.0)
+    glove = await make_bus("glove", user="glove_ingest")
+    rec = take("001", "hello_seg00")
+    async with playwright_api.async_playwright() as p:
+        browser = await p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        try:
+            page = await browser.new_page(viewport={"width": 1200, "height": 700})
+            await page.goto(f"{twin.url}/#token={ADMIN}")
+            await wait_js(page, "window.greentwin && window.greentwin.applied > 0")
+            last = await replay(glove, rec, n=40)
+            await wait_js(page, f"window.greentwin.state.hands[0].real_seq === {last}")
+            await wait_js(page, "window.greentwin.lagMs.length >= 3")
+            n_lag = await page.evaluate("window.greentwin.lagMs.length")
+            assert all(x >= 0 for x in await page.evaluate("window.greentwin.lagMs"))
+
+            # Frozen for 1.5 s: the last sample re-sent with new seqs and its old sense time,
+            # as a holding or deduplicating source would.
+            frozen = twin.svc.model.hands["g1"].real
+            assert frozen is not None and frozen.seq == last
+            seq = last
+            for _ in range(75):
+                seq += 1
+                await glove.publish(
+                    GLOVE_SAMPLE, frozen.model_copy(update={"seq": seq}), glove="g1"
+                )
+                await asyncio.sleep(0.02)
+            await wait_js(page, f"window.greentwin.state.hands[0].real_seq === {seq}")
+            assert await page.evaluate("window.greentwin.lagMs.length") == n_lag
+            tail = await page.evaluate("window.greentwin.lagSeries.slice(-5)")
+            assert tail == [None] * 5, tail  # a gap, not a line growing with the wait
+            await wait_js(page, "String(window.greentwin.lagText).includes('held')", timeout=10)
+            said = await page.evaluate("document.getElementById('lagNow').textContent")
+            assert "no new sample for" in said, said
+
+            # A new sample again: charted again, one point.
+            await replay(glove, rec, n=1, seq0=seq + 1)
+            await wait_js(page, f"window.greentwin.lagMs.length === {n_lag + 1}")
+            new_lag = await page.evaluate(
+                "window.greentwin.lagMs[window.greentwin.lagMs.length - 1]"
+            )
+            assert new_lag >= 0
+            note = await page.evaluate("document.querySelector('.note').textContent")
+            assert "sensed → shown" in note and "no new sample" in note
+        finally:
+            await browser.close()
 
 
 def test_chromium_is_debians() -> None:

@@ -3,7 +3,7 @@
 // arm's bodies and joints from its MJCF via /api/v1/arm/model); this page only places meshes. It measures its own frame interval and
 // scene-update time (apply one state + render once) and reports both back on the WebSocket.
 import * as THREE from "three";
-import { chartScale } from "/static/chart.js";
+import { DisplayLag, chartScale } from "/static/chart.js";
 
 const JOINTS = ["base", "shoulder", "elbow", "wrist_pitch", "wrist_roll", "gripper"];
 const RANGES = { gripper: [0, 70] }; // until the arm model's limits arrive
@@ -411,17 +411,15 @@ $("reset").addEventListener("click", () => estop(false));
 
 // -- latency chart ---------------------------------------------------------------------
 const series = { net: [], hor: [], eff: [], lag: [] };
-let lagSeq = null;
+const displayLag = new DisplayLag();
+gt.lagSeries = series.lag; // for tests: null where a state brought no new sample (a gap)
 const COLORS = { net: "#4af", hor: "#fa4", eff: "#4f8", lag: "#f4a" };
 function chartPush(st, hand) {
   const l = st.latency || {};
-  // Display lag: sample sensed → shown here (same-host clocks), only when a new sample came.
-  const fresh = hand && hand.real_t_sense_ns && hand.real_seq !== lagSeq;
-  const lag = fresh ? Date.now() - hand.real_t_sense_ns / 1e6 : null;
-  if (fresh) {
-    lagSeq = hand.real_seq;
-    if (gt.lagMs.length < 100000) gt.lagMs.push(lag);
-  }
+  // Display lag: a new sample sensed → shown here (same-host clocks); null (a gap on the
+  // chart) for a state without a new sample, so a frozen hand's lag does not grow.
+  const lag = displayLag.observe(hand, Date.now());
+  if (lag !== null && gt.lagMs.length < 100000) gt.lagMs.push(lag);
   const vals = { net: l.network_ms, hor: l.horizon_ms, eff: l.effective_ms, lag };
   for (const k of Object.keys(series)) {
     series[k].push(vals[k] ?? null);
@@ -447,6 +445,9 @@ function drawChart() {
     g.stroke();
   }
   g.fillStyle = "#889"; g.fillText(`${hi.toFixed(0)} ms${clipped ? ` (${clipped} above)` : ""}`, 4, 12); g.fillText(`${lo.toFixed(0)}`, 4, c.height - 6);
+  const said = displayLag.describe(Date.now());
+  if ($("lagNow").textContent !== said) $("lagNow").textContent = said;
+  gt.lagText = said;
 }
 setInterval(drawChart, 250);
 
