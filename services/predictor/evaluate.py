@@ -428,6 +428,7 @@ def table2(report: Mapping[str, Any]) -> str:
     for r in report["results"]:
         by_h.setdefault(int(r["horizon_ms"]), []).append(r)
     lines: list[str] = []
+    shown_legend = False
     for h in sorted(by_h):
         rows = by_h[h]
         names = [r["predictor"] for r in rows]
@@ -448,12 +449,36 @@ def table2(report: Mapping[str, Any]) -> str:
         )
         hold = next((r for r in rows if r["predictor"] == "hold"), None)
         if hold is not None and hold["mse"]["overall"] > 0:
+            h_mse, h_rmse = hold["mse"]["overall"], hold["rmse_deg"]["overall"]
             lines.append(
-                f"{'vs hold':<14}"
-                + "".join(
-                    f"{100 * (r['mse']['overall'] / hold['mse']['overall'] - 1):>17.1f}%"
-                    for r in rows
-                )
+                f"{'MSE vs hold':<14}"
+                + "".join(f"{vs_hold(r['mse']['overall'], h_mse):>18}" for r in rows)
             )
+            lines.append(
+                f"{'RMSE° vs hold':<14}"
+                + "".join(f"{vs_hold(r['rmse_deg']['overall'], h_rmse):>18}" for r in rows)
+            )
+            shown_legend = True
         lines.append("")
+    if shown_legend:
+        lines.append(VS_HOLD_LEGEND)
     return "\n".join(lines)
+
+
+VS_HOLD_LEGEND = (
+    "vs hold: 'below' = lower (better) than holding the last sample, 'worse' = higher.\n"
+    "MSE vs hold: the overall normalized MSE (mean over the 7 joints, each in units of its range:"
+    " the paper's measure; a finger's 45° weighs more than the palm's ±180°).\n"
+    "RMSE° vs hold: the RMSE in degrees over the 7 joints (unweighted: the palm weighs most)."
+    " The two can disagree."
+)
+
+
+def vs_hold(value: float, hold: float) -> str:
+    """'32.0 % below' / '65.8 % worse' / 'same' — a predictor's figure against hold's."""
+    if hold <= 0:
+        return "–"
+    change = value / hold - 1.0
+    if abs(change) < 0.0005:
+        return "same"
+    return f"{100 * abs(change):.1f} % {'below' if change < 0 else 'worse'}"

@@ -121,3 +121,53 @@ async def test_the_service_publishes_what_served_scores(tiny_model_path: Path) -
     from services.predictor.engine import to_message_range
 
     assert np.allclose(np.stack(live), to_message_range(expect), atol=1e-6)
+
+
+def test_vs_hold_says_what_it_compares_with_one_sign_and_one_wording(
+    tiny_model_path: Path, tmp_path: Path
+) -> None:
+    """Issue 17: 'vs hold +20 %' beside a better RMSE was unexplained. Each row says which
+    figure it compares (normalized MSE, RMSE in degrees), 'below' / 'worse' in words, and a
+    legend says why the two may disagree."""
+    from services.predictor.evaluate import VS_HOLD_LEGEND, vs_hold
+
+    assert vs_hold(0.8, 1.0) == "20.0 % below"
+    assert vs_hold(1.2, 1.0) == "20.0 % worse"
+    assert vs_hold(1.0, 1.0) == "same"
+    out = tmp_path / "m.json"
+    res = cli("--model", str(tiny_model_path), "--test", str(FIXTURE / "003"),
+              "--horizons", "20,100", "--json", str(out))  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    report = json.loads(out.read_text())
+    assert VS_HOLD_LEGEND in res.stdout
+    assert "+" not in "".join(line for line in res.stdout.splitlines() if "vs hold" in line)
+    blocks = res.stdout.split("Table 2 — horizon ")[1:]
+    assert len(blocks) == 2
+    for block in blocks:
+        h = int(block.split()[0])
+        rows = {r["predictor"]: r for r in report["results"] if r["horizon_ms"] == h}
+        header = next(line for line in block.splitlines() if line.startswith("Metric"))
+        names = [n for n in header.split()[1:] if n not in ("paper", "(DDPG)")]
+        mse_line = next(line for line in block.splitlines() if line.startswith("MSE vs hold"))
+        rmse_line = next(line for line in block.splitlines() if line.startswith("RMSE° vs hold"))
+        cells_mse = [c.strip() for c in _cells(mse_line)]
+        cells_rmse = [c.strip() for c in _cells(rmse_line)]
+        assert len(cells_mse) == len(cells_rmse) == len(names)
+        for name, c_mse, c_rmse in zip(names, cells_mse, cells_rmse, strict=True):
+            r, hold = rows[name], rows["hold"]
+            assert c_mse == vs_hold(r["mse"]["overall"], hold["mse"]["overall"])
+            assert c_rmse == vs_hold(r["rmse_deg"]["overall"], hold["rmse_deg"]["overall"])
+            if name == "constant_velocity" and h == 20:  # the issue's case, on this take
+                assert "worse" in c_mse and "below" in c_rmse, (c_mse, c_rmse)
+            if name == "hold":
+                assert c_mse == c_rmse == "same"
+            else:  # 'below' exactly when the figure is lower than hold's
+                assert ("below" in c_mse) == (r["mse"]["overall"] < hold["mse"]["overall"])
+                assert ("below" in c_rmse) == (
+                    r["rmse_deg"]["overall"] < hold["rmse_deg"]["overall"]
+                )
+
+
+def _cells(line: str, label: int = 14, width: int = 18) -> list[str]:
+    body = line[label:]
+    return [body[i : i + width] for i in range(0, len(body), width)]
