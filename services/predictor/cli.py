@@ -127,6 +127,41 @@ def train(
 
 
 @app.command()
+def reference(
+    model: Annotated[Path, typer.Option(help="model file to add the glove reference to")],
+    data: PathsOpt,
+    out: Annotated[Path | None, typer.Option(help="write here (default: the model file)")] = None,
+) -> None:
+    """Add the training people's range (per-glove normalization's reference) to a model file
+    made before it: computed on the people it was fitted on (its provenance), found under
+    --data, with its sign filter."""
+    from services.predictor.data import load_takes
+    from services.predictor.glove_norm import reference_for
+    from services.predictor.model import PredictorModel
+
+    m = PredictorModel.load(model)
+    prov = m.provenance
+    people = [str(u) for u in prov.get("fit_users") or prov.get("users") or []]
+    signs = str(prov.get("sign_filter") or prov.get("signs") or "all")
+    if signs not in ("dynamic", "static", "all") or not people:
+        typer.echo(f"error: {model} names no fit people or sign filter in its provenance", err=True)
+        raise typer.Exit(2)
+    ts = load_takes(data, signs)  # type: ignore[arg-type]
+    missing = sorted(set(people) - set(ts.users))
+    if missing:
+        typer.echo(f"error: people {missing} of {model} are not under the data given", err=True)
+        raise typer.Exit(2)
+    ref = reference_for(ts, people)
+    m.provenance["glove_reference"] = {**ref.to_dict(), "people": people, "signs": signs}
+    target = out or model
+    m.save(target)
+    lo = ", ".join(f"{v:.1f}" for v in ref.lo)
+    hi = ", ".join(f"{v:.1f}" for v in ref.hi)
+    typer.echo(f"wrote {target}: glove reference of {len(people)} people ({signs} signs), "
+               f"q{100 * ref.q[0]:.0f} [{lo}], q{100 * ref.q[1]:.0f} [{hi}]")  # fmt: skip
+
+
+@app.command()
 def synthetic(
     out: Annotated[Path, typer.Option(help="folder to write the synthetic takes in")],
     people: int = 5,

@@ -15,6 +15,7 @@ import numpy as np
 import numpy.typing as npt
 
 from services.predictor.data import ROLL, turns_to_centre, wrap_deg
+from services.predictor.glove_norm import LEARNED, mapped, unmapped
 from services.predictor.model import PredictorModel
 from services.predictor.selector import CandidateBank
 from shared.handmath import MinMaxNormalizer
@@ -43,13 +44,35 @@ def predict_deg(model: PredictorModel, windows_deg: F64, k: int) -> F64:
     return to_message_range(pred)
 
 
-def candidates_deg(bank: CandidateBank, norm: MinMaxNormalizer, windows_deg: F64, k: int) -> F64:
+def candidates_deg(
+    bank: CandidateBank,
+    norm: MinMaxNormalizer,
+    windows_deg: F64,
+    k: int,
+    maps: tuple[F64, F64] | None = None,
+) -> F64:
     """Windows (N, w, 7) in degrees → every candidate's hand (C, N, 7) in degrees, in the
-    windows' own (continuous-roll) frame, so a later sample of the same stream scores it."""
+    windows' own (continuous-roll) frame, so a later sample of the same stream scores it.
+
+    `maps` (scale, offset per glove, (N, 7) each; `glove_norm.py`): the learned candidates
+    see each glove's window mapped into the training range and their hands are mapped back;
+    the others see the window as it is."""
     win = windows_deg.copy()
     shift = turns_to_centre(win[:, -1, ROLL])
     win[:, :, ROLL] += shift[:, None]
-    out = norm.inverse(bank.predict(norm.transform(win), k))
+    if maps is None:
+        out = norm.inverse(bank.predict(norm.transform(win), k))
+    else:
+        out = np.empty((len(bank.names), *win[:, -1, :].shape))
+        learned = [i for i, n in enumerate(bank.names) if n in LEARNED]
+        plain = [i for i in range(len(bank.names)) if i not in learned]
+        x = norm.transform(win)
+        for i in plain:
+            out[i] = norm.inverse(bank.fns[i](x, k))
+        if learned:
+            xm = norm.transform(mapped(win, *maps))
+            for i in learned:
+                out[i] = unmapped(norm.inverse(bank.fns[i](xm, k)), *maps)
     out[:, :, ROLL] -= shift[None, :]
     return out
 

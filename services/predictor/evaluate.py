@@ -29,6 +29,12 @@ from services.predictor.data import (
     make_windows,
     phys_bounds_norm,
 )
+from services.predictor.glove_norm import (
+    GloveNormalizer,
+    Reference,
+    reference_for,
+    reference_of,
+)
 from services.predictor.model import Kind, PredictorModel
 from services.predictor.progress import Progress
 from services.predictor.selector import bank_for_model
@@ -49,10 +55,12 @@ ALL_PREDICTORS = (
     "served",
     "ddpg_paper",
     "model",
+    "served_norm",
 )
 DEFAULT_PREDICTORS = ALL_PREDICTORS[:7]
 # With --model and no --train: only what needs no fitting (the file's model is "model").
 MODEL_ONLY = ("hold", "constant_velocity", "model", "served")
+SERVED = ("served", "served_norm")
 PAPER_TABLE2 = {
     "overall": 0.014206,
     "thumb": 0.017617,
@@ -214,7 +222,7 @@ def _one_fold(
     served_model = model
     bar = Progress(len(names) * len(horizons), "evaluate")
     for name in names:
-        if name == "served":
+        if name in SERVED:
             continue
         if name == "model":
             pred: Predictor = FilePredictor(_need_model(model))
@@ -252,28 +260,53 @@ def _one_fold(
             p = pred.predict(w.x, k)
             timing[f"{name}.predict_us_per_window"] = (time.perf_counter() - t1) / len(w) * 1e6
             accs.setdefault((name, k), _Acc()).add(p, w.y, norm)
-    if "served" in names:
+    for name in (n for n in SERVED if n in names):
         bank = bank_for_model(served_model)
+        ref = _glove_reference(served_model, train_ts, fit_users) if name == "served_norm" else None
         for k in horizons:
-            bar.update(note=f"served {20 * k} ms")
+            bar.update(note=f"{name} {20 * k} ms")
             if served_model is not None and k not in served_model.horizons:
-                raise ValueError(f"served: the model has no {20 * k} ms horizon")
+                raise ValueError(f"{name}: the model has no {20 * k} ms horizon")
             t1 = time.perf_counter()
-            p, y, counts = replay_served(test_ts, norm, bank, k)
-            timing["served.replay_s"] = (
-                timing.get("served.replay_s", 0.0) + time.perf_counter() - t1
+            gn = GloveNormalizer(ref) if ref is not None else None
+            p, y, counts = replay_served(test_ts, norm, bank, k, glove_norm=gn)
+            timing[f"{name}.replay_s"] = (
+                timing.get(f"{name}.replay_s", 0.0) + time.perf_counter() - t1
             )
             if len(y):
-                accs.setdefault(("served", k), _Acc()).add(p, y, norm)
+                accs.setdefault((name, k), _Acc()).add(p, y, norm)
             if extra is not None:
-                share = extra.setdefault("served", {}).setdefault(str(20 * k), {})
+                share = extra.setdefault(name, {}).setdefault(str(20 * k), {})
                 for c, n in counts.items():
                     share[c] = share.get(c, 0) + n
         if extra is not None:
-            extra.setdefault("labels", {})["served"] = (
+            label = (
                 "best recent of " + ", ".join(bank.names) + " per glove (the service's selector)"
             )
+            if ref is not None:
+                label += (
+                    "; the learned candidates' input normalized per glove (its observed range "
+                    f"mapped onto the training people's q{100 * ref.q[0]:.0f}–q"
+                    f"{100 * ref.q[1]:.0f} of each finger)"
+                )
+            extra.setdefault("labels", {})[name] = label
     return norm
+
+
+def _glove_reference(
+    model: PredictorModel | None, train_ts: TakeSet | None, fit_users: Sequence[str]
+) -> Reference:
+    """served_norm's reference: the model file's, else the fit people's of this run."""
+    if model is not None:
+        got = reference_of(model.provenance)
+        if got is not None:
+            return got
+    if train_ts is not None and fit_users:
+        return reference_for(train_ts, fit_users)
+    raise ValueError(
+        "served_norm needs a model with a glove_reference (greentwin predictor reference) "
+        "or --train people"
+    )
 
 
 def _need(ts: TakeSet | None) -> TakeSet:
@@ -393,6 +426,8 @@ def evaluate(
     }
     if "served" in extra:
         out["served_counts"] = extra["served"]
+    if "served_norm" in extra:
+        out["served_norm_counts"] = extra["served_norm"]
     if model is not None:
         out["model"] = {
             "path": str(model_path),

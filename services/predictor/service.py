@@ -19,6 +19,7 @@ import numpy as np
 
 from services.predictor import metrics as pm
 from services.predictor.engine import ModelBook, candidates_deg, to_message_range
+from services.predictor.glove_norm import ServiceNorms
 from services.predictor.horizon import steps_for
 from services.predictor.model import PredictorModel
 from services.predictor.online import OnlineAdapter
@@ -65,6 +66,7 @@ class Predictor:
         self._banks: dict[int, tuple[CandidateBank, Selector]] = {}
         self._truths: dict[str, list[tuple[int, np.ndarray]]] = {}  # glove → (seq, degrees)
         self.online = OnlineAdapter(book.default, settings, self.name) if settings.online else None
+        self.glove_norms = ServiceNorms(settings.glove_norm, max_gloves=settings.max_gloves)
         pm.HORIZON.labels(self.name).set(self.horizon_ms)
 
     def bank(self, model: PredictorModel) -> tuple[CandidateBank, Selector]:
@@ -116,6 +118,9 @@ class Predictor:
                 log, logging.DEBUG, "sample_dropped", glove=glove, seq=sample.seq, why=outcome.value
             )
             return
+        self.glove_norms.observe(  # per-glove normalization (glove_norm.py): the glove's range
+            self.book.for_user(sample.user), glove, win.newest(), calibrated=sample.user is not None
+        )
         if outcome in (Push.GAP, Push.RESTART):
             event(
                 log,
@@ -193,7 +198,8 @@ class Predictor:
                     [q for _, q, _ in seen],
                     norm.transform(np.stack([a for _, _, a in seen])),
                 )
-            cands = norm.transform(candidates_deg(bank, norm, wins, k))  # (C, N, 7)
+            maps = self.glove_norms.maps(model, gloves)
+            cands = norm.transform(candidates_deg(bank, norm, wins, k, maps))  # (C, N, 7)
             names, served = sel.serve_batch(gloves, [batch[g].sample.seq for g in gloves], k, cands)
             hands = norm.inverse(served)
             pm.INFERENCE.labels(self.name).observe((time.perf_counter() - t0) / len(gloves))

@@ -52,6 +52,12 @@ class PredictorSettings(ServiceSettings):
     max_batch: Annotated[int, Field(ge=1, le=100_000)] = Field(
         256, description="predict at the latest when this many gloves are pending"
     )
+    glove_norm: bool = Field(
+        False,
+        description="per-glove normalization: the learned candidates see each glove's angles "
+        "mapped from its own range (calibration profile, else observed) into the model's "
+        "training range (needs the model's glove_reference)",
+    )
     online: bool = Field(False, description="online adaptation of the actor (DDPG updates)")
     online_buffer: Annotated[int, Field(ge=128, le=1_000_000)] = 20_000
     online_every: Annotated[int, Field(ge=1)] = Field(

@@ -15,6 +15,7 @@ from services.predictor.data import (
     phys_bounds_norm,
 )
 from services.predictor.evaluate import split_validation
+from services.predictor.glove_norm import reference_for
 from services.predictor.model import Kind, PredictorModel
 from shared.recordings import SignFilter
 
@@ -60,4 +61,6 @@ def train_model(
         progress=say,
     )
     model.provenance["train_seconds"] = round(time.perf_counter() - t0, 1)
+    # the fit people's range, for per-glove normalization (glove_norm.py)
+    model.provenance["glove_reference"] = reference_for(ts, fit_users).to_dict()
     return model
