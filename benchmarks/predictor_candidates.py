@@ -30,18 +30,32 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=300)
     ap.add_argument("--batches", default="1,10,100")
     ap.add_argument("--horizon-ms", type=int, default=20)
+    ap.add_argument(
+        "--selector",
+        choices=("default", "earlier"),
+        default="default",
+        help="earlier: pooled over the joints, no combination, half-life 25 (before issue 17)",
+    )
     args = ap.parse_args()
+    options = (
+        {"per_joint": False, "combine": False, "halflife": 25.0}
+        if args.selector == "earlier"
+        else {}
+    )
     torch.set_num_threads(1)
     model = PredictorModel.load(args.model)
     bank = bank_for_model(model)
     norm = model.normalizer
     k = args.horizon_ms // 20
     rng = np.random.default_rng(0)
-    print(f"model {args.model.name}, candidates {', '.join(bank.names)}, horizon {20 * k} ms")
+    print(
+        f"model {args.model.name}, candidates {', '.join(bank.names)}, horizon {20 * k} ms, "
+        f"selector {args.selector}"
+    )
     print(f"{'gloves':>7}{'p50 µs/batch':>14}{'p99 µs/batch':>14}{'p50 µs/glove':>14}"
           f"{'p99 µs/glove':>14}")  # fmt: skip
     for n in (int(b) for b in args.batches.split(",")):
-        sel = Selector(bank.names)
+        sel = Selector(bank.names, **options)
         gloves = [f"g{i}" for i in range(n)]
         walk = np.cumsum(rng.normal(0, 1.0, (args.repeat + 40, n, 7)), axis=0) + 20.0
         times = []

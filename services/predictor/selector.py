@@ -26,6 +26,7 @@ PredictFn = Callable[[npt.NDArray[np.floating], int], F64]
 # `kalman` on training people, the service has no training data, so one fixed moderate value.
 KALMAN_RATIO = 1e-2
 BLEND = "blend"
+COMBINED = "combined"
 
 
 @dataclass(frozen=True)
@@ -77,10 +78,15 @@ def bank_for_model(model: PredictorModel | None) -> CandidateBank:
 class _State:
     """One glove at one horizon."""
 
-    err: F64  # exponentially weighted squared error per candidate
+    err: F64  # exponentially weighted squared error per candidate (C, J): J = 1 or per joint
+    chosen: npt.NDArray[np.intp]  # the served candidate (J,)
     seen: int = 0  # truths scored
-    chosen: int = 0
-    pending: dict[int, F64] = field(default_factory=dict)  # target seq → candidates (C, 7)
+    # target seq → candidates (C, 7), and with `combine` the combination's hand as row C
+    pending: dict[int, F64] = field(default_factory=dict)
+    # with combine: the candidates' errors' second moments (J, C, C), the combination's own
+    # recent error (J,); both start at zero, as `err` does (the same weighting)
+    cov: F64 = field(default_factory=lambda: np.zeros((0, 0, 0)))
+    comb_err: F64 = field(default_factory=lambda: np.zeros(0))
 
 
 class Selector:
@@ -96,6 +102,25 @@ class Selector:
     some of them). blend = 2, within 1.2, warmup 1 and hold first were chosen on the glove's
     validation people 013–015 and on synthetic motion of seed 1 (20 and 100 ms), never on the
     test people or the reported synthetic seed.
+
+    `per_joint`: errors, choices and blends per joint (the thumb may be served by another
+    candidate than the index finger) instead of over the mean of the joints.
+
+    `combine`: per joint, the candidates' hindsight errors' second moments S (C × C,
+    exponentially weighted) give the affine combination with the least expected squared error,
+    w = S⁻¹1 / 1ᵀS⁻¹1 (Bates–Granger; weights sum to 1 and may be negative, so the
+    combination can lean past the best candidate where the others' errors tell which way it
+    errs), S's off-diagonal shrunk by `shrink` toward the inverse-variance weights (S alone is
+    near-singular: the candidates' errors are highly correlated). Once `combine_after` truths
+    are scored the combination is a further prediction scored in hindsight like the others,
+    and served for a joint only while its own recent error is at most the best single
+    candidate's there; otherwise the selection and blend above are served.
+
+    Defaults (per joint, combined, half-life 100 samples, shrink 0.1, after 25 truths) were
+    chosen like the ones above, on the validation people 013–015 and synthetic seed 1 at 20 and
+    100 ms (docs/bench/predictor.md): against the earlier default (pooled over the joints,
+    no combination, half-life 25) they cut the served error on 013–015 from 0.622 to 0.573 ×
+    hold at 20 ms and from 0.484 to 0.457 × at 100 ms.
     """
 
     def __init__(
@@ -103,14 +128,23 @@ class Selector:
         names: Sequence[str],
         *,
         prior: str | None = None,
-        halflife: float = 25.0,
+        halflife: float = 100.0,
         margin: float = 0.1,
         warmup: int = 1,
         blend: float = 2.0,
         blend_within: float = 1.2,
+        per_joint: bool = True,
+        combine: bool = True,
+        shrink: float = 0.1,
+        combine_after: int = 25,
         max_gloves: int = 100_000,
     ) -> None:
         self.names = tuple(names)
+        self.per_joint = per_joint
+        self.combine = combine
+        self.shrink = shrink
+        self.combine_after = combine_after
+        self.n_cols = 7 if per_joint else 1
         self.blend = blend
         self.blend_within = blend_within
         self.prior = self.names.index(prior) if prior in self.names else 0
@@ -128,7 +162,12 @@ class Selector:
             per = self._state[glove] = {}
         st = per.get(k)
         if st is None:
-            st = per[k] = _State(np.zeros(len(self.names)), chosen=self.prior)
+            n_c, n_j = len(self.names), self.n_cols
+            st = per[k] = _State(
+                np.zeros((n_c, n_j)), chosen=np.full(n_j, self.prior, dtype=np.intp)
+            )
+            if self.combine:
+                st.cov, st.comb_err = np.zeros((n_j, n_c, n_c)), np.zeros(n_j)
         return st
 
     def __contains__(self, glove: object) -> bool:
@@ -167,28 +206,53 @@ class Selector:
                     rows.append(i)
         if not hit:
             return
-        e = np.mean((np.stack(preds) - truths[rows][:, None, :]) ** 2, axis=2)  # (M, C)
+        n_c = len(self.names)
+        d_all = np.stack(preds) - truths[rows][:, None, :]  # (M, C[+1], 7)
+        d = d_all[:, :n_c]
+        e = d**2
+        if not self.per_joint:
+            e = e.mean(axis=2, keepdims=True)  # (M, C, 1)
+        outer = e_comb = None
+        if self.combine:
+            outer = np.einsum("mcj,mdj->mjcd", d, d)  # (M, 7, C, C)
+            e_comb = d_all[:, n_c, :] ** 2  # (M, 7)
+            if not self.per_joint:
+                outer = outer.mean(axis=1, keepdims=True)
+                e_comb = e_comb.mean(axis=1, keepdims=True)
         if len({id(st) for st in hit}) < len(hit):  # a glove twice in one batch: in order
-            for st, row in zip(hit, e, strict=True):
-                self._update([st], row[None, :])
+            for i, st in enumerate(hit):
+                self._update(
+                    [st],
+                    e[i : i + 1],
+                    None if outer is None else outer[i : i + 1],
+                    None if e_comb is None else e_comb[i : i + 1],
+                )
             return
-        self._update(hit, e)
+        self._update(hit, e, outer, e_comb)
 
-    def _update(self, states: Sequence[_State], e: F64) -> None:
-        old = np.stack([st.err for st in states])
-        new = self.decay * old + (1.0 - self.decay) * e
-        chosen = np.array([st.chosen for st in states])
-        best = np.argmin(new, axis=1)
-        rows = np.arange(len(states))
-        switch = new[rows, best] < (1.0 - self.margin) * new[rows, chosen]
-        for st, row, b, sw in zip(states, new, best.tolist(), switch.tolist(), strict=True):
-            st.err = row
-            st.seen += 1
-            if sw and st.seen >= self.warmup:
-                st.chosen = b
+    def _update(
+        self, states: Sequence[_State], e: F64, outer: F64 | None, e_comb: F64 | None
+    ) -> None:
+        a = 1.0 - self.decay
+        new = self.decay * np.stack([st.err for st in states]) + a * e  # (M, C, J)
+        chosen = np.stack([st.chosen for st in states])  # (M, J)
+        best = np.argmin(new, axis=1)  # (M, J)
+        at_best = np.take_along_axis(new, best[:, None, :], axis=1)[:, 0]
+        at_chosen = np.take_along_axis(new, chosen[:, None, :], axis=1)[:, 0]
+        seen = np.array([st.seen + 1 for st in states])
+        switch = (at_best < (1.0 - self.margin) * at_chosen) & (seen >= self.warmup)[:, None]
+        chosen = np.where(switch, best, chosen)
+        for i, st in enumerate(states):
+            st.err, st.chosen, st.seen = new[i], chosen[i], int(seen[i])
+        if outer is not None and e_comb is not None:
+            cov = self.decay * np.stack([st.cov for st in states]) + a * outer
+            comb = self.decay * np.stack([st.comb_err for st in states]) + a * e_comb
+            for i, st in enumerate(states):
+                st.cov, st.comb_err = cov[i], comb[i]
 
     def choose(self, glove: str, k: int) -> int:
-        return self._get(glove, k).chosen
+        """The served candidate (per joint: the one serving the most joints)."""
+        return int(np.bincount(self._get(glove, k).chosen).argmax())
 
     def serve(self, glove: str, seq: int, k: int, candidates: F64) -> tuple[str, F64]:
         """Remember the candidates (C, 7) made from the window ending at `seq` (aimed at
@@ -203,26 +267,63 @@ class Selector:
         """Candidates (C, N, 7) for N gloves at horizon k → served names and hands (N, 7)."""
         states = [self._get(g, k) for g in gloves]
         per_glove = np.transpose(candidates, (1, 0, 2))  # (N, C, 7)
-        for st, seq, c in zip(states, seqs, per_glove, strict=True):
-            st.pending[seq + k] = c
-        chosen = np.array([st.chosen for st in states])
-        hands: F64 = per_glove[np.arange(len(states)), chosen].copy()
-        names = [self.names[c] for c in chosen]
+        n_j = per_glove.shape[2]
+        chosen = np.stack([st.chosen for st in states])  # (N, J)
+        if chosen.shape[1] != n_j:
+            chosen = np.repeat(chosen, n_j, axis=1)  # pooled: one choice for every joint
+        hands: F64 = np.take_along_axis(per_glove, chosen[:, None, :], axis=1)[:, 0].copy()
+        single = (chosen == chosen[:, :1]).all(axis=1)
+        names = [self.names[c[0]] if one else BLEND for c, one in zip(chosen, single, strict=True)]
+        err = np.stack([st.err for st in states])  # (N, C, J)
         if self.blend > 0:
             ready = np.array([st.seen >= self.warmup for st in states])
             if ready.any():
-                err = np.maximum(np.stack([st.err for st in states]), 1e-12)  # (N, C)
+                er = np.maximum(err, 1e-12)
                 w = np.where(
-                    err <= self.blend_within * err.min(axis=1, keepdims=True),
-                    err ** (-self.blend),
+                    er <= self.blend_within * er.min(axis=1, keepdims=True),
+                    er ** (-self.blend),
                     0.0,
                 )
                 w /= w.sum(axis=1, keepdims=True)
-                mixed = (w > 0).sum(axis=1) > 1
+                mixed = ((w > 0).sum(axis=1) > 1).any(axis=1)  # (N,)
                 use = ready & mixed
-                hands[use] = np.einsum("nc,ncj->nj", w[use], per_glove[use])
-                names = [BLEND if u else n for u, n in zip(use, names, strict=True)]
-        return names, hands
+                w = np.broadcast_to(w, (*w.shape[:2], n_j))
+                hands[use] = np.einsum("ncj,ncj->nj", w[use], per_glove[use])
+                names = [BLEND if u else nm for u, nm in zip(use, names, strict=True)]
+        if not self.combine:
+            for st, seq, c in zip(states, seqs, per_glove, strict=True):
+                st.pending[seq + k] = c
+            return names, hands
+        # the combination (see the class): computed, remembered to be scored, served per joint
+        # where its own recent error is at most the best candidate's
+        comb = hands.copy()  # until a combination exists, the selection stands in for it
+        ready = np.array([st.seen >= self.combine_after for st in states])
+        if ready.any():
+            cov = np.stack([st.cov for st, r in zip(states, ready, strict=True) if r])
+            diag = np.einsum("njcc->njc", cov)
+            eye = np.eye(cov.shape[-1])
+            reg = (1.0 - self.shrink) * cov + self.shrink * diag[..., None] * eye
+            reg += (1e-12 * diag.mean(axis=-1) + 1e-300)[..., None, None] * eye
+            w = np.linalg.solve(reg, np.ones((*reg.shape[:-1], 1)))[..., 0]  # (R, J, C)
+            w /= w.sum(axis=-1, keepdims=True)
+            w = np.broadcast_to(np.transpose(w, (0, 2, 1)), (len(w), w.shape[2], n_j))
+            comb[ready] = np.einsum("ncj,ncj->nj", w, per_glove[ready])
+        remembered = np.concatenate([per_glove, comb[:, None, :]], axis=1)  # (N, C + 1, 7)
+        for st, seq, row in zip(states, seqs, remembered, strict=True):
+            st.pending[seq + k] = row
+        comb_err = np.stack([st.comb_err for st in states])  # (N, J)
+        use_c = ready[:, None] & (comb_err <= err.min(axis=1))
+        if use_c.shape[1] != n_j:
+            use_c = np.repeat(use_c, n_j, axis=1)
+        if not use_c.any():
+            return names, hands
+        out: F64 = np.where(use_c, comb, hands)
+        every, some = use_c.all(axis=1), use_c.any(axis=1)
+        for i in np.flatnonzero(some):
+            names[i] = COMBINED if every[i] else BLEND
+        return names, out
 
     def recent_error(self, glove: str, k: int) -> F64:
-        return self._get(glove, k).err.copy()
+        """Per candidate, the recent error (mean over the joints when scored per joint)."""
+        out: F64 = self._get(glove, k).err.mean(axis=1)
+        return out

@@ -36,7 +36,7 @@ def test_never_worse_than_its_best_candidate_on_a_toy() -> None:
     assert sel.recent_error("g", 1)[1] < 1e-3
 
 
-def test_switches_to_constant_velocity_on_a_ramp_and_back_on_the_glove(
+def test_switches_to_an_exact_candidate_on_a_ramp_and_back_on_the_glove(
     tiny_model_path: Path,
 ) -> None:
     model = PredictorModel.load(tiny_model_path)
@@ -56,9 +56,14 @@ def test_switches_to_constant_velocity_on_a_ramp_and_back_on_the_glove(
 
     play(list(glove.angles[:5]))
     assert chosen() == "learned"
-    served = play([smooth_ramp()])
-    assert chosen() == "constant_velocity"
-    assert served[-1] == "constant_velocity"  # exact on a ramp: nothing else is blended in
+    ramp = smooth_ramp(1500)  # fifteen of the selector's half-lives
+    play([ramp])
+    # constant velocity is exact on a ramp, and so is the constant-velocity Kalman filter
+    # once settled: one of them is chosen, and what is served is exact
+    assert chosen() in ("constant_velocity", "kalman")
+    hands, _ = replay_take(sel, bank, model.normalizer, "g", ramp, k)
+    exact = model.normalizer.transform(ramp[20 : 20 + len(hands)])
+    assert np.abs(hands[-100:] - exact[-100:]).max() < 1e-4
     play(list(glove.angles[5:]))
     assert chosen() == "learned"
 
@@ -70,3 +75,33 @@ def test_the_served_kalman_is_the_filter_itself() -> None:
     x = np.random.default_rng(0).normal(size=(50, 20, 7)).cumsum(axis=1)
     for k in (1, 5):
         assert np.allclose(_kalman(x, k), kalman_cv(x, k, np.full(7, KALMAN_RATIO)), atol=1e-9)
+
+
+def test_the_combination_leans_past_the_best_candidate_when_the_errors_say_which_way() -> None:
+    """a = truth + e, b = truth + 2e: both err the same way, a by half as much as b; 2a − b
+    would be exact. The affine combination leans that way (a negative weight on b, as far as
+    the shrinkage lets it), is scored in hindsight like a candidate and served once it does
+    better than the best one."""
+    rng = np.random.default_rng(0)
+    sel = Selector(("a", "b"))
+    name = ""
+    for seq in range(400):
+        truth = rng.normal(size=7)
+        e = rng.normal(size=7) * 0.1
+        name, hand = sel.serve("g", seq - 1, 1, np.stack([truth + e, truth + 2 * e]))
+        if seq == 10:  # before `combine_after` truths: the selection (a) is served
+            assert name == "a" and np.allclose(hand, truth + e)
+        sel.observe("g", seq, truth)
+    assert name == "combined"
+    # S ∝ [[1, 2], [2, 4]], its off-diagonal shrunk by 0.1: w = (11/7, −4/7), error 3/7 of a's
+    assert np.allclose(hand - truth, 3 / 7 * e, atol=1e-9)
+
+
+def test_pooled_without_combination_is_the_earlier_selector() -> None:
+    sel = Selector(("a", "b"), per_joint=False, combine=False, halflife=5.0)
+    truth = np.zeros(7)
+    for seq in range(40):
+        sel.observe("g", seq, truth)
+        name, hand = sel.serve("g", seq, 1, np.stack([np.full(7, 0.5), np.full(7, 0.01)]))
+    assert name == "b" and np.allclose(hand, 0.01)
+    assert sel.recent_error("g", 1).shape == (2,)
