@@ -1,11 +1,13 @@
 """Never worse than the simple thing: every candidate scored in hindsight, the best one served.
 
-Per glove and horizon, every candidate (hold, constant velocity, Kalman, ridge, the learned
-model) predicts the hand k samples ahead; when the true sample with that seq arrives, each
-candidate's squared error (normalized units, mean over the joints: the evaluation's measure)
-enters an exponentially weighted average. The served prediction is the candidate with the lowest
-recent error, with hysteresis so that noise does not make it flap. The service and
-`greentwin predictor evaluate --predictors served` use this same class (pure logic, no I/O).
+Per glove, horizon and joint, every candidate (hold, constant velocity, Kalman, ridge, the
+learned model) predicts the hand k samples ahead; when the true sample with that seq arrives,
+each candidate's squared error (normalized units: the evaluation's measure) enters an
+exponentially weighted average. The served prediction is the candidate with the lowest recent
+error, with hysteresis so that noise does not make it flap, blended with near-equal ones; and
+where it has done better recently, the affine combination of all the candidates that their
+recent errors say is best (see `Selector`). The service and `greentwin predictor evaluate
+--predictors served` use this same class (pure logic, no I/O).
 """
 
 from __future__ import annotations
