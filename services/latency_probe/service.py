@@ -257,7 +257,7 @@ class Probe:
         """The twin's update delay from the probe's receipt of the sample it shows, unless that
         receipt was late by the probe's own wait (then it says nothing about the twin)."""
         if receipt.waited_ms > self.s.starved_ms:
-            self._starved("twin_state", "twin_update", receipt.waited_ms)
+            self._starved("twin_state", "twin_update", receipt.waited_ms, cause="loop_stall")
             return None
         try:
             return self._twin_update(twin_t_ns, receipt.rx_ns)
@@ -269,7 +269,12 @@ class Probe:
             # still after the sample's own last publish (the peer's stamps agree), the probe's
             # receipt was late, not the stamps wrong: the probe was behind.
             if receipt.sent_ns is not None and self._after_sent(twin_t_ns, receipt.sent_ns):
-                self._starved("twin_state", "twin_update", receipt.waited_ms, detail=str(exc))
+                # no stall of its own loop measured: its receipt came after the twin's anyway
+                # (the broker served the twin first, or the probe's socket read lagged)
+                cause = "loop_stall" if receipt.waited_ms > 0 else "receipt_after_twin"
+                self._starved(
+                    "twin_state", "twin_update", receipt.waited_ms, cause=cause, detail=str(exc)
+                )
             else:
                 self._reject("twin_state", "negative_delay", detail=str(exc))
             return None
@@ -303,7 +308,7 @@ class Probe:
         last = stages[-1] if stages else None
         if last is None or last.stage != "network" or not last.link.endswith(f">{PROBE}"):
             return stages
-        self._starved(topic, "network", waited_ms)
+        self._starved(topic, "network", waited_ms, cause="loop_stall")
         return stages[:-1]
 
     def _starved(self, topic: str, stage: str, waited_ms: float, **fields: object) -> None:
