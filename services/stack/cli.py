@@ -80,7 +80,7 @@ def up_command(
     """Start the broker, the five services, the greenhouse and Node-RED on this machine.
 
     Checks its inputs and ports first; one stack per checkout (.greentwin/run/up.lock)."""
-    from services.stack.up import up
+    from services.stack.up import UpOptions, up
 
     def say(line: str) -> None:
         print(line, flush=True)
@@ -93,19 +93,21 @@ def up_command(
             asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, task.cancel)
         result.append(
             await up(
-                duration_s=duration,
-                recording=recording,
-                site=site,
-                nodered=nodered,
-                greenhouse=greenhouse,
-                ready_timeout_s=ready_timeout,
-                say=say,
-                broker_kind=broker,
-                twin_port=twin_port,
-                broker_port=broker_port,
-                probe_port=probe_port,
-                nodered_port=nodered_port,
-                allow_other_ports=allow_other_ports,
+                UpOptions(
+                    duration_s=duration,
+                    recording=recording,
+                    site=site,
+                    nodered=nodered,
+                    greenhouse=greenhouse,
+                    ready_timeout_s=ready_timeout,
+                    broker_kind=broker,
+                    twin_port=twin_port,
+                    broker_port=broker_port,
+                    probe_port=probe_port,
+                    nodered_port=nodered_port,
+                    allow_other_ports=allow_other_ports,
+                ),
+                say,
             )
         )
 

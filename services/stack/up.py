@@ -12,7 +12,7 @@ import shutil
 import socket
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -189,49 +189,33 @@ def handover(
     return lines
 
 
-async def up(
-    *,
-    duration_s: float | None,
-    recording: Path | None,
-    site: str,
-    nodered: bool,
-    greenhouse: bool,
-    ready_timeout_s: float,
-    say: Say,
-    broker_kind: str = "auto",
-    twin_port: int = 8080,
-    broker_port: int = 1883,
-    probe_port: int = 9105,
-    nodered_port: int = 1880,
-    allow_other_ports: bool = False,
-    run_dir: Path | None = None,
-) -> int:
+@dataclass(frozen=True)
+class UpOptions:
+    """What `greentwin up` was asked for (its command-line options)."""
+
+    duration_s: float | None
+    recording: Path | None
+    site: str
+    nodered: bool
+    greenhouse: bool
+    ready_timeout_s: float
+    broker_kind: str = "auto"
+    twin_port: int = 8080
+    broker_port: int = 1883
+    probe_port: int = 9105
+    nodered_port: int = 1880
+    allow_other_ports: bool = False
+
+
+async def up(opts: UpOptions, say: Say, run_dir: Path | None = None) -> int:
     """Everything is checked before anything starts; a refusal says why and returns 2."""
     started = time.monotonic()
     run_dir = run_dir or REPO_ROOT / ".greentwin" / "run"
     lock_fd: int | None = None
     try:
-        check_recording(recording)
+        check_recording(opts.recording)
         lock_fd = lock_run_dir(run_dir)
-        return await _up(
-            started=started,
-            duration_s=duration_s,
-            recording=recording,
-            site=site,
-            nodered=nodered,
-            greenhouse=greenhouse,
-            ready_timeout_s=ready_timeout_s,
-            say=say,
-            broker_kind=broker_kind,
-            ports={
-                "twin": twin_port,
-                "broker": broker_port,
-                "probe": probe_port,
-                "nodered": nodered_port,
-            },
-            allow_other_ports=allow_other_ports,
-            run_dir=run_dir,
-        )
+        return await _up(opts, say, run_dir, started)
     except UpRefused as exc:
         say(f"✗ {exc}")
         return 2
@@ -240,21 +224,16 @@ async def up(
             os.close(lock_fd)
 
 
-async def _up(
-    *,
-    started: float,
-    duration_s: float | None,
-    recording: Path | None,
-    site: str,
-    nodered: bool,
-    greenhouse: bool,
-    ready_timeout_s: float,
-    say: Say,
-    broker_kind: str,
-    ports: dict[str, int],
-    allow_other_ports: bool,
-    run_dir: Path,
-) -> int:
+async def _up(opts: UpOptions, say: Say, run_dir: Path, started: float) -> int:
+    duration_s, recording, site = opts.duration_s, opts.recording, opts.site
+    nodered, greenhouse, broker_kind = opts.nodered, opts.greenhouse, opts.broker_kind
+    ready_timeout_s, allow_other_ports = opts.ready_timeout_s, opts.allow_other_ports
+    ports = {
+        "twin": opts.twin_port,
+        "broker": opts.broker_port,
+        "probe": opts.probe_port,
+        "nodered": opts.nodered_port,
+    }
     broker: MosquittoBroker | EmbeddedBroker
     protocol: Literal["5", "3.1.1"]
     have_mosquitto = mosquitto_binary() is not None

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from services.stack.broker import REPO_ROOT, free_port
-from services.stack.up import UpRefused, choose_port, lock_run_dir, port_free, up
+from services.stack.up import UpOptions, UpRefused, choose_port, lock_run_dir, port_free, up
 
 GREENTWIN = (sys.executable, "-m", "services.stack.cli")
 
@@ -44,18 +44,17 @@ async def test_a_busy_port_is_refused_before_anything_starts(tmp_path: Path) -> 
     said: list[str] = []
     with _listening() as busy:
         port = busy.getsockname()[1]
-        code = await up(
+        opts = UpOptions(
             duration_s=0,
             recording=None,
             site="gh1",
             nodered=False,
             greenhouse=False,
             ready_timeout_s=1,
-            say=said.append,
             twin_port=port,
             broker_port=free_port(),  # a system broker may hold 1883
-            run_dir=tmp_path / "run",
         )
+        code = await up(opts, said.append, run_dir=tmp_path / "run")
     assert code == 2, said
     assert any(f"port {port} is busy" in s and "--twin-port" in s for s in said), said
     assert "--allow-other-ports" in said[-1]
