@@ -19,7 +19,7 @@ from services.glove_ingest.synthetic import synthetic_frame
 from shared.errors import GreentwinError
 from shared.logs import event
 from shared.mqtt import Bus
-from shared.recordings import RecordingError, Take, load_recordings
+from shared.recordings import RecordingError, SignFilter, Take, load_recordings
 from shared.schemas import GloveOnline, now_ns
 from shared.topics import GLOVE_ONLINE
 
@@ -58,8 +58,8 @@ def builder_for(settings: GloveSettings, glove: str, source: Source) -> SampleBu
 
 
 @functools.cache
-def _takes(path: Path) -> list[Take]:
-    return load_recordings([path])
+def _takes(path: Path, signs: SignFilter = "all") -> list[Take]:
+    return load_recordings([path], signs)
 
 
 def takes_of(settings: GloveSettings) -> list[Take]:
@@ -69,11 +69,12 @@ def takes_of(settings: GloveSettings) -> list[Take]:
     if not settings.replay_path.exists():
         raise ConfigError(f"replay path {settings.replay_path} does not exist")
     try:
-        takes = _takes(settings.replay_path.resolve())
+        takes = _takes(settings.replay_path.resolve(), settings.replay_signs)
     except (OSError, RecordingError) as exc:
         raise ConfigError(f"cannot replay {settings.replay_path}: {exc}") from None
     if not takes:
-        raise ConfigError(f"no takes under {settings.replay_path}")
+        which = "" if settings.replay_signs == "all" else f" ({settings.replay_signs} signs)"
+        raise ConfigError(f"no takes{which} under {settings.replay_path}")
     return takes
 
 

@@ -41,6 +41,9 @@ class GloveSettings(ServiceSettings):
     calibration_dir: Path = Field(default_factory=default_dir, description="profiles, one a user")
     # replay and synthetic
     replay_path: Path | None = Field(None, description="a take CSV, a person's folder or data dir")
+    replay_signs: Literal["all", "dynamic", "static"] = Field(
+        "all", description="which takes of replay_path to replay (by the data set's sign index)"
+    )
     speed: Annotated[float, Field(gt=0, le=1000)] = Field(1.0, description="replay speed factor")
     loop: bool = Field(True, description="start the recording over when it ends")
     gloves: Annotated[int, Field(ge=1, le=1000)] = Field(1, description="gloves replayed at once")

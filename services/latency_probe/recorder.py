@@ -6,6 +6,8 @@ import csv
 from pathlib import Path
 from typing import IO, Any
 
+from shared.schemas import ARM_JOINTS, JOINTS
+
 FILES: dict[str, tuple[str, ...]] = {
     "stages": ("t_ns", "glove", "seq", "stage", "link", "ms", "uncertainty_ms"),
     "latency": (
@@ -31,6 +33,32 @@ FILES: dict[str, tuple[str, ...]] = {
         "little",
         "palm_x",
         "palm_y",
+    ),
+    # the same-instant measure's input (services/latency_probe/consumers.py): per twin state
+    # and hand, what it showed (s_*) and the newest real sample it had (r_*), for the instant
+    # t_ns (the probe's clock)
+    "shown": (
+        "consumer",
+        "t_ns",
+        "glove",
+        "seq",
+        "source",
+        *(f"s_{j}" for j in JOINTS),
+        *(f"r_{j}" for j in JOINTS),
+    ),
+    # per arm command: t_ns and t_reach_ns on the probe's clock, the sample it acted on
+    # (input_seq, from its glove_ingest hop), the joints sent, aim and aim_raw when it says
+    "arm_commands": (
+        "t_ns",
+        "arm",
+        "seq",
+        "source",
+        "t_reach_ns",
+        "glove",
+        "input_seq",
+        *(f"j_{j}" for j in ARM_JOINTS),
+        *(f"aim_{j}" for j in ARM_JOINTS),
+        *(f"raw_{j}" for j in ARM_JOINTS),
     ),
     "clock": (
         "t_ns",

@@ -6,11 +6,13 @@ from __future__ import annotations
 import asyncio
 import logging
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from functools import partial
 from pathlib import Path
 
 from services.latency_probe import metrics
+from services.latency_probe.consumers import INGEST, command_view, twin_views
 from services.latency_probe.peer_clocks import Clock, ClockSync, ClockUnknown
 from services.latency_probe.recorder import Recorder
 from services.latency_probe.settings import ProbeSettings
@@ -26,7 +28,9 @@ from services.latency_probe.tracker import GloveTrack
 from shared.logs import event
 from shared.mqtt import Bus
 from shared.schemas import (
+    ARM_JOINTS,
     JOINTS,
+    ArmCommand,
     GloveSample,
     HandAngles,
     LatencyEstimate,
@@ -35,6 +39,7 @@ from shared.schemas import (
     TwinState,
 )
 from shared.topics import (
+    ARM_COMMAND,
     GLOVE_PREDICTED,
     GLOVE_SAMPLE,
     PROBE_ESTIMATE,
@@ -44,6 +49,7 @@ from shared.topics import (
 
 log = logging.getLogger("greentwin.latency_probe")
 _MS_MAX = 1e6  # LatencyEstimate's Ms bound
+_NO_JOINTS: tuple[None, ...] = (None,) * len(ARM_JOINTS)
 
 
 def _clip(x: float) -> float:
@@ -65,6 +71,9 @@ class Probe:
         self._aligned_at = 0.0
         self._status: dict[str, str] = {}
         self._warned: dict[str, int] = {}
+        # glove_ingest's publish stamp of recent samples → (glove, seq): which sample an arm
+        # command acted on (it carries the sample's hops)
+        self._by_ingest_tx: OrderedDict[int, tuple[str, int]] = OrderedDict()
         self.rec = Recorder(Path(settings.record_dir) if settings.record_dir else None)
         self.sync = ClockSync(bus, settings, self.clock, self.rec, self._reject)
         self.estimators = self.sync.estimators
@@ -78,6 +87,7 @@ class Probe:
             self.bus.subscribe(GLOVE_SAMPLE, self.on_sample, observe=True)
             self.bus.subscribe(GLOVE_PREDICTED, self.on_prediction, observe=True)
             self.bus.subscribe(TWIN_STATE, self.on_twin, observe=True)
+            self.bus.subscribe(ARM_COMMAND, self.on_arm_command, observe=True)
             self.bus.subscribe(STATUS, self.on_status)
 
     # -- observations -----------------------------------------------------------------------
@@ -144,6 +154,11 @@ class Probe:
                 eff,
             )
         track.remember_rx(sample.seq, rx)
+        ingest = next((h for h in sample.hops if h.service == INGEST), None)
+        if ingest is not None:
+            self._by_ingest_tx[ingest.tx_ns] = (sample.glove, sample.seq)
+            while len(self._by_ingest_tx) > 4096:
+                self._by_ingest_tx.popitem(last=False)
         first = sample.hops[0].service if sample.hops else PROBE
         try:
             off, _ = self.clock_of(first)
@@ -205,6 +220,17 @@ class Probe:
             self._reject("twin_state", "clock_unknown")
             return
         t_local = state.t_ns - off
+        for view in twin_views(state):
+            self.rec.row(
+                "shown",
+                "twin_state",
+                int(view.t_ns - off),
+                view.glove,
+                view.seq,
+                view.source,
+                *view.shown,
+                *(view.raw or (None,) * len(JOINTS)),
+            )
         for hand in state.hands:
             track = self._track(hand.glove)
             if track is None:
@@ -238,6 +264,33 @@ class Probe:
                 self.rec.row(
                     "stages", state.t_ns, hand.glove, seq, d.stage, d.link, d.ms, d.uncertainty_ms
                 )
+
+    async def on_arm_command(self, cmd: ArmCommand, _params: Mapping[str, str]) -> None:
+        """Recorded for the same-instant measure: what the arm was told, for when."""
+        try:
+            off, _ = self.clock_of("arm_commander")
+        except ClockUnknown:
+            self._reject("arm_command", "clock_unknown")
+            return
+        v = command_view(cmd)
+        glove, input_seq = (
+            self._by_ingest_tx.get(v.ingest_tx_ns, (None, None))
+            if v.ingest_tx_ns is not None
+            else (None, None)
+        )
+        self.rec.row(
+            "arm_commands",
+            int(v.t_ns - off),
+            v.arm,
+            v.seq,
+            v.source,
+            None if v.t_reach_ns is None else int(v.t_reach_ns - off),
+            glove,
+            input_seq,
+            *v.joints,
+            *(v.aim or _NO_JOINTS),
+            *(v.aim_raw or _NO_JOINTS),
+        )
 
     def _twin_update(self, twin_t_ns: int, sample_rx_ns: int) -> list[StageDelay]:
         return [twin_update_ms(twin_t_ns, sample_rx_ns, clock_of=self.clock_of)]

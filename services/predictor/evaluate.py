@@ -145,36 +145,52 @@ def make_predictor(name: str, norm: MinMaxNormalizer, steps: int, seed: int = 0)
 
 
 @dataclass
-class _Acc:
-    """Squared errors summed per joint: normalized and in degrees."""
+class ErrorSum:
+    """Squared errors summed per joint: normalized and in degrees.
 
+    The one measure of every prediction table (and of the experiment's same-instant error,
+    `services/stack/same_instant.py`): MSE in normalized units per joint, "overall" the mean
+    of the joints' MSE; RMSE in degrees per joint, "overall" the root of the mean squared
+    error over all of them. `names` are the columns (the seven hand angles by default).
+    """
+
+    names: tuple[str, ...] = JOINTS
     n: int = 0
-    se_norm: F64 = field(default_factory=lambda: np.zeros(len(JOINTS)))
-    se_deg: F64 = field(default_factory=lambda: np.zeros(len(JOINTS)))
+    se_norm: F64 = field(init=False)
+    se_deg: F64 = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.se_norm = np.zeros(len(self.names))
+        self.se_deg = np.zeros(len(self.names))
 
     def add(self, pred: F64, y: Arr, norm: MinMaxNormalizer) -> None:
+        """`pred` and `y` in `norm`'s normalized units, one row per prediction."""
         y64 = np.asarray(y, np.float64)
         self.n += len(y64)
         self.se_norm += ((pred - y64) ** 2).sum(axis=0)
         self.se_deg += ((norm.inverse(pred) - norm.inverse(y64)) ** 2).sum(axis=0)
 
-    def result(self, name: str, horizon_ms: int) -> dict[str, Any]:
+    def summary(self) -> dict[str, Any]:
         n = max(self.n, 1)
         mse = self.se_norm / n
         msed = self.se_deg / n
         return {
-            "predictor": name,
-            "horizon_ms": horizon_ms,
             "n": self.n,
             "mse": {
                 "overall": float(mse.mean()),
-                **dict(zip(JOINTS, map(float, mse), strict=True)),
+                **dict(zip(self.names, map(float, mse), strict=True)),
             },
             "rmse_deg": {
                 "overall": float(np.sqrt(msed.mean())),
-                **dict(zip(JOINTS, map(float, np.sqrt(msed)), strict=True)),
+                **dict(zip(self.names, map(float, np.sqrt(msed)), strict=True)),
             },
         }
+
+    def result(self, name: str, horizon_ms: int) -> dict[str, Any]:
+        return {"predictor": name, "horizon_ms": horizon_ms, **self.summary()}
+
+
+_Acc = ErrorSum
 
 
 def split_validation(users: Sequence[str]) -> tuple[list[str], list[str]]:

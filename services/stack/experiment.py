@@ -1,12 +1,13 @@
 """The edge/cloud latency experiment: the whole pipeline on one machine, the glove's link
 emulated, the probe recording everything, then the report.
 
-Layout: a private Mosquitto; the emulator in front of it for the *edge host* (glove_ingest and
-an edge probe instance that answers clock pings); the server side (predictor, twin_state and
-the recording probe) connects to the broker directly, as Node-RED and the broker share the
-server in the paper. Every service is a real `python -m services.<name>` subprocess, planned
-by `services.stack.plan` (the same modules, users and env prefixes as `greentwin up`) and run
-by `services.stack.supervisor` (the one process manager).
+Layout: a private Mosquitto; the emulator in front of it for the *edge host* (glove_ingest, the
+arm commander following the glove with its simulated arm, and an edge probe instance that
+answers clock pings); the server side (predictor, twin_state and the recording probe) connects
+to the broker directly, as Node-RED and the broker share the server in the paper. Every
+service is a real `python -m services.<name>` subprocess, planned by `services.stack.plan` (the
+same modules, users and env prefixes as `greentwin up`) and run by `services.stack.supervisor`
+(the one process manager).
 """
 
 from __future__ import annotations
@@ -29,8 +30,11 @@ from services.latency_probe.emulator import Relay
 from services.latency_probe.netmodel import Scenario, in_order_mean_ms, parse_model
 from services.stack.broker import REPO_ROOT, MosquittoBroker, free_port
 from services.stack.browser import HEADLESS_ARGS, chromium_binary
+from services.stack.machine import Monitor
+from services.stack.out_of_sample import DEFAULT_MODEL
 from services.stack.plan import SERVICES, Proc, bus_env, command, default_recording, login_env
 from services.stack.supervisor import Child, Supervisor
+from shared.recordings import SignFilter
 
 
 @dataclass
@@ -44,8 +48,13 @@ class ExperimentConfig:
     seed: int = 0
     python: str = sys.executable
     glove: str = "glove1"
-    predictor_model: Path | None = None  # default: the predictor's own default model
+    arm: str = "arm1"
+    # default: the shipped model that never saw people 016-020 (out-of-sample by default)
+    predictor_model: Path | None = DEFAULT_MODEL
     browser: bool = False  # open the twin's 3D page in headless chromium to measure render
+    signs: SignFilter = "dynamic"  # which takes of the recording are replayed
+    # what the CLI found out before the run (the model's people, the replayed people)
+    provenance: dict[str, object] = field(default_factory=dict)
 
 
 # process → (service in the stack's plan, through the emulated link?), in start order: the
@@ -55,6 +64,7 @@ PIPELINE: dict[str, tuple[str, bool]] = {
     "latency_probe_edge": ("latency_probe", True),
     "predictor": ("predictor", False),
     "twin_state": ("twin_state", False),
+    "arm_commander": ("arm_commander", True),
     "glove_ingest": ("glove_ingest", True),
 }
 
@@ -72,6 +82,7 @@ class Ports:
     probe_metrics: int
     twin_http: int
     twin_token: str
+    devtools: int = 0  # the browser's remote-debugging port (to read the page's record)
 
 
 def service_env(
@@ -92,7 +103,7 @@ def service_env(
         "latency_probe": {
             "GREENTWIN_PROBE_PROBE_ID": "server",
             "GREENTWIN_PROBE_PEERS": '["edge"]',
-            "GREENTWIN_PROBE_HOST_OF": '{"glove_ingest": "edge"}',
+            "GREENTWIN_PROBE_HOST_OF": '{"glove_ingest": "edge", "arm_commander": "edge"}',
             "GREENTWIN_PROBE_LINK": cfg.scenario,
             "GREENTWIN_PROBE_PER_GLOVE": "true",
             "GREENTWIN_PROBE_PING_INTERVAL_S": "0.2",
@@ -105,7 +116,15 @@ def service_env(
             "GREENTWIN_PROBE_OBSERVE": "false",
             "GREENTWIN_PROBE_CLIENT_ID": "latency_probe-edge",
         },
-        "arm_commander": {"GREENTWIN_ARM_STATE_DIR": str(run / "arm_state")},
+        # the edge's arm: follows the glove (Real2Digital, the twin's initial mode too) with
+        # the simulated servos; its commands are what the same-instant measure scores
+        "arm_commander": {
+            "GREENTWIN_ARM_STATE_DIR": str(run / "arm_state"),
+            "GREENTWIN_ARM_ARM": cfg.arm,
+            "GREENTWIN_ARM_GLOVE": cfg.glove,
+            "GREENTWIN_ARM_DRIVER": "servo_model",
+            "GREENTWIN_ARM_DEFAULT_MODE": "Real2Digital",
+        },
         "predictor": {"GREENTWIN_PREDICTOR_LINK": cfg.scenario}
         | ({"GREENTWIN_PREDICTOR_MODEL": str(cfg.predictor_model)} if cfg.predictor_model else {}),
         "twin_state": {
@@ -113,10 +132,13 @@ def service_env(
             "GREENTWIN_TWIN_LATENCY_LINK": cfg.scenario,
             "GREENTWIN_TWIN_TOKENS": json.dumps({ports.twin_token: "viewer"}),
             "GREENTWIN_TWIN_DB_PATH": str(run / "twin_events.sqlite3"),
+            "GREENTWIN_TWIN_ARM": cfg.arm,
+            "GREENTWIN_TWIN_INITIAL_MODE": "Real2Digital",
         },
         "glove_ingest": {
             "GREENTWIN_GLOVE_SOURCE": "replay",
             "GREENTWIN_GLOVE_REPLAY_PATH": str(cfg.recording),
+            "GREENTWIN_GLOVE_REPLAY_SIGNS": cfg.signs,
             "GREENTWIN_GLOVE_GLOVE": cfg.glove,
             "GREENTWIN_GLOVE_SPEED": str(cfg.speed),
             "GREENTWIN_GLOVE_LOOP": "true",
@@ -224,11 +246,42 @@ async def _open_page(
             "--enable-unsafe-swiftshader",
             "--window-size=1024,700",
             f"--user-data-dir={cfg.out / 'run' / 'chromium-profile'}",
+            # only on loopback; the page's own record is read through it at the end
+            "--remote-debugging-address=127.0.0.1",
+            f"--remote-debugging-port={ports.devtools}",
             url,
             stdout=f,
             stderr=asyncio.subprocess.STDOUT,
         )
     return proc, f"headless chromium (software WebGL, ?sync=1) on the twin page; log {log}"
+
+
+# The page's record of what each frame showed (`window.greentwin.shown`: {t_ms, shown, raw}).
+PAGE_SHOWN_JS = (
+    "(() => { const g = window.greentwin; return g && Array.isArray(g.shown) ? g.shown : null; })()"
+)
+
+
+async def read_page_shown(port: int) -> tuple[list[dict[str, object]] | None, str]:
+    """What the page says it showed, read over the browser's DevTools port with Playwright
+    (None and why when it cannot be read or the page keeps no such record)."""
+    try:
+        from playwright.async_api import async_playwright
+    except ImportError:
+        return None, "not reported: playwright is not installed (pip install greentwin[dev])"
+    try:
+        async with async_playwright() as p:
+            browser = await p.chromium.connect_over_cdp(f"http://127.0.0.1:{port}", timeout=15000)
+            pages = [pg for ctx in browser.contexts for pg in ctx.pages]
+            if not pages:
+                return None, "not reported: the browser has no page open"
+            got = await pages[0].evaluate(PAGE_SHOWN_JS)
+            await browser.close()  # disconnects; the browser itself is ended by its owner
+    except Exception as exc:  # the browser's protocol: report, never invent
+        return None, f"not reported: could not read the page ({type(exc).__name__}: {exc})"
+    if got is None:
+        return None, "not reported: the page keeps no window.greentwin.shown record"
+    return list(got), f"{len(got)} frames read from window.greentwin.shown"
 
 
 async def run_experiment(
@@ -247,7 +300,11 @@ async def run_experiment(
     browser: asyncio.subprocess.Process | None = None
     render: dict[str, float] | None = None
     browser_status = "off (--no-browser)"
-    ports = Ports(0, free_port(), free_port(), secrets.token_urlsafe(24))
+    page_status = "not reported: no browser (--browser)"
+    ports = Ports(0, free_port(), free_port(), secrets.token_urlsafe(24), free_port())
+    monitor = Monitor()
+    monitor.sample_load()
+    lag_task: asyncio.Task[None] | None = None
     missing = {n: PIPELINE[n][0] for n in PIPELINE if not available(SERVICES[PIPELINE[n][0]][0])}
     said: list[str] = []
     sup: Supervisor | None = None
@@ -281,18 +338,32 @@ async def run_experiment(
                 progress(0.0, "waiting for the first samples")
             await asyncio.sleep(0.25)
         t0 = time.monotonic()
+        lag_task = asyncio.create_task(monitor.lag.run(), name="experiment.loop_lag")
+        monitor.begin({c.spec.name: c.proc.pid for c in sup.children if c.proc is not None})
         while (elapsed := time.monotonic() - t0) < cfg.duration_s:
+            monitor.sample_load()
             if progress is not None:
                 n = await asyncio.to_thread(_scrape_count, ports.probe_metrics)
                 progress(elapsed, f"{n} samples measured" if n >= 0 else "probe not answering")
             await asyncio.sleep(0.5)
+        monitor.end()
+        lag_task.cancel()
         if progress is not None:
             progress(cfg.duration_s, "stopping")
         if browser is not None:
             render = await asyncio.to_thread(render_stats, ports)
             if render is None:
                 browser_status += "; the page reported no render times"
+            shown, page_status = await read_page_shown(ports.devtools)
+            if shown is not None:
+                (cfg.out / "raw" / "page_shown.json").write_text(json.dumps(shown))
+        elif cfg.browser:
+            page_status = f"not reported: the browser was {browser_status}"
     finally:
+        if lag_task is not None:
+            lag_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await lag_task
         if browser is not None and browser.returncode is None:
             browser.terminate()
             try:
@@ -333,6 +404,13 @@ async def run_experiment(
         "services": services,
         "browser": browser_status,
         "render": render,
+        "page_shown": page_status,
+        "signs": cfg.signs,
+        "glove": cfg.glove,
+        "arm": cfg.arm,
+        "predictor_model": str(cfg.predictor_model) if cfg.predictor_model else None,
+        "provenance": cfg.provenance,
+        "machine": monitor.report(),
     }
     (cfg.out / "run" / "experiment.json").write_text(json.dumps(info, indent=2))
     return info

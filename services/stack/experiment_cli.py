@@ -24,16 +24,29 @@ def latency(
     ] = None,
     recording: Annotated[
         Path | None,
-        typer.Option(help="data folder or take; default ../shared/data/asl_dataglove/001"),
+        typer.Option(
+            help="data folder, person or take; default: the first person of "
+            "../shared/data/asl_dataglove the model never saw"
+        ),
     ] = None,
+    signs: Annotated[
+        Literal["dynamic", "static", "all"],
+        typer.Option(help="which takes of the recording to replay (static ones hardly move)"),
+    ] = "dynamic",
     speed: Annotated[float, typer.Option(help="replay speed factor")] = 1.0,
     delay_model: Annotated[
         str | None,
         typer.Option(help="override the emulated link: fixed:MS, normal:M,SD, trace:PATH…"),
     ] = None,
     seed: Annotated[int, typer.Option(help="seed of the delay model")] = 0,
-    predictor_model: Annotated[
-        Path | None, typer.Option(help="model file for the predictor (default: its own)")
+    model: Annotated[
+        Path | None,
+        typer.Option(
+            "--model",
+            "--predictor-model",
+            help="the predictor's model file (default services/predictor/models/"
+            "people_001-015.pt, which never saw people 016-020)",
+        ),
     ] = None,
     browser: Annotated[
         bool,
@@ -49,20 +62,68 @@ def latency(
 
     from services.stack.broker import REPO_ROOT, BrokerError
     from services.stack.experiment import ExperimentConfig, run_experiment
-    from services.stack.plan import default_recording
+    from services.stack.out_of_sample import (
+        DEFAULT_MODEL,
+        ModelError,
+        default_recording,
+        model_info,
+        recording_people,
+        verdict,
+    )
     from services.stack.report import build
+    from shared.recordings import RecordingError
+
+    def bad(message: str) -> typer.Exit:
+        typer.echo(f"experiment latency: {message}", err=True)
+        return typer.Exit(2)
+
+    if speed <= 0:
+        raise bad(f"--speed must be > 0, got {speed}")
+    if not 0 <= warmup < duration:
+        raise bad(f"--warmup must be at least 0 and shorter than --duration, got {warmup}")
+    if delay_model is not None:
+        from services.latency_probe.netmodel import parse_model
+
+        try:
+            parse_model(delay_model, seed)
+        except (ValueError, OSError) as exc:
+            raise bad(f"--delay-model {delay_model!r}: {exc}") from None
+    model_path = model or DEFAULT_MODEL
+    try:
+        info_model = model_info(model_path)
+    except ModelError as exc:
+        raise bad(f"--model: {exc}") from None
+    seen = info_model["people_seen"]
+    rec = recording or default_recording(seen)
+    if not rec.exists():
+        raise bad(f"--recording: no such file or folder: {rec}")
+    try:
+        people = recording_people(rec, signs)
+    except (OSError, RecordingError) as exc:
+        raise bad(f"--recording {rec}: {exc}") from None
+    if not people:
+        raise bad(f"--recording {rec}: no takes ({signs} signs) to replay")
+    oos = verdict(seen, people)
+    typer.echo(
+        f"model {model_path} saw {', '.join(seen) if seen else 'no people it names'}; "
+        f"replaying {', '.join(people)} ({rec}, {signs} signs)"
+    )
+    if oos["warning"]:
+        typer.secho(oos["warning"], err=True, fg="red", bold=True)
 
     folder = out or REPO_ROOT / "artifacts" / f"latency-{scenario}-{time.strftime('%Y%m%d-%H%M%S')}"
     cfg = ExperimentConfig(
         scenario=scenario,
         duration_s=duration,
         out=folder,
-        recording=recording or default_recording(),
+        recording=rec,
         speed=speed,
         delay_model=delay_model,
         seed=seed,
-        predictor_model=predictor_model,
+        predictor_model=model_path,
         browser=browser,
+        signs=signs,
+        provenance={"model": info_model, **oos},
     )
     with Progress(
         TextColumn(f"[bold]{scenario}[/bold]"),
@@ -89,8 +150,21 @@ def latency(
         ours = t1["ours"][key]
         mine = "       —" if ours is None else f"{ours:8.2f}"
         typer.echo(f"  {key:10} ours {mine} ms   paper {t1['paper'][key]:8.2f} ms")
+    for c in summary["same_instant"]:
+        if c.get("shown") is None:
+            typer.echo(f"  same instant, {c['consumer']:13} {c.get('not_reported', 'no data')}")
+            continue
+        ratio = c.get("shown_vs_raw")
+        typer.echo(
+            f"  same instant, {c['consumer']:13} n {c['n']:5}  MSE shown {c['shown']['mse']:.6f}"
+            f" raw {c['raw']['mse']:.6f}"
+            + (f" (×{ratio:.2f})" if ratio is not None else "")
+            + f"  RMSE {c['shown']['rmse_deg']:.2f}° / {c['raw']['rmse_deg']:.2f}°"
+        )
     for m in summary["missing"]:
         typer.echo(f"  missing: {m}")
+    for w in summary["warnings"]:
+        typer.secho(w, err=True, fg="red", bold=True)
     typer.echo(f"report: {folder / 'report.md'}")
 
 

@@ -1,9 +1,12 @@
 """The experiment's report: Table 1 beside the paper's, Figures 7–9 and 11, the raw CSV.
 
 Reads the probe's raw files (`raw/stages.csv`, `latency.csv`, `trajectory.csv`, `clock.csv`,
-`estimates.csv`) and writes `report.md`, `summary.json`, `table1.csv` and the PNGs. Numbers
-that were not measured (a service not running, the 3D page's render time) are reported as
-missing, never filled in.
+`estimates.csv`, `shown.csv`, `arm_commands.csv`) and the page's record (`raw/page_shown.json`)
+and writes `report.md`, `summary.json`, `table1.csv` and the PNGs. Numbers that were not
+measured (a service not running, the 3D page's render time) are reported as missing, never
+filled in. Beside the lags: the same-instant error of every consumer
+(`services/stack/same_instant.py`), which people the model saw, and whether the machine
+starved the run (`services/stack/machine.py`).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import numpy as np
 
 from services.latency_probe.alignment import best_lag
 from services.latency_probe.netmodel import PAPER_ONE_WAY_MS
+from services.stack.machine import judge, warning
 
 PAPER_TABLE1: dict[str, dict[str, float]] = {
     "edge": {"swg_total": 12.33, "network": 20.74, "dt_total": 34.69, "total": 67.76},
@@ -101,8 +105,31 @@ def summarize(out: Path, warmup_s: float = 3.0) -> dict[str, Any]:
     eff = [float(r["effective_ms"]) for r in pl]
     horizons = [float(r["horizon_ms"]) for r in pl]
     align = _alignments(raw, cut)
+    machine = info.get("machine")
+    starved = judge(
+        machine,
+        _mean(network),
+        info.get("in_order_mean_ms"),
+    )
+    prov = info.get("provenance") or {}
+    model = {
+        "path": info.get("predictor_model"),
+        "kind": (prov.get("model") or {}).get("kind"),
+        "people_seen": prov.get("people_seen"),
+        "replayed_people": prov.get("replayed_people"),
+        "in_sample": prov.get("in_sample"),
+    }
+    same = same_instant(out, info, cut)
+    warnings = [w for w in (prov.get("warning"), warning(starved)) if w]
     return {
         "scenario": scenario,
+        "duration_s": info["duration_s"],
+        "recording": info["recording"],
+        "model": model,
+        "same_instant": same,
+        "machine": machine,
+        "starved": starved,
+        "warnings": warnings,
         "run": info,
         "table1": {"ours": ours, "paper": PAPER_TABLE1[scenario]},
         "stages": st,
@@ -154,6 +181,127 @@ def _missing(
             f"twin only while a browser shows it; browser: {info.get('browser', 'off')})"
         )
     return out
+
+
+def _truth(raw: Path, info: dict[str, Any]) -> tuple[Any, dict[int, list[float]]]:
+    """The recorded hand (the probe's "true" rows) with the replay's take starts, and the
+    true angles by seq."""
+    from services.stack.same_instant import Truth
+    from shared.recordings import load_recordings
+
+    rows = [r for r in _read(raw / "trajectory.csv") if r["kind"] == "true"]
+    t = np.array([int(r["t_ns"]) / 1e6 for r in rows], dtype=np.float64)
+    seqs = np.array([int(r["seq"]) for r in rows], dtype=np.float64)
+    v = np.array([[float(r[j]) for j in JOINT_COLS] for r in rows], dtype=np.float64)
+    by_seq = {int(s): list(x) for s, x in zip(seqs, v, strict=True)}
+    starts: list[float] = []
+    try:  # the replay numbers its samples from 0 over the takes in this order, looped
+        lengths = [len(tk) for tk in load_recordings([info["recording"]], info.get("signs", "all"))]
+    except (OSError, ValueError):
+        lengths = []
+    if lengths and len(t) >= 2:
+        total = sum(lengths)
+        first = np.cumsum([0, *lengths[:-1]])
+        lo, hi = int(seqs.min()), int(seqs.max())
+        loops = range(lo // total, hi // total + 1)
+        start_seqs = [k * total + f for k in loops for f in first if lo <= k * total + f <= hi]
+        order = np.argsort(seqs)
+        starts = list(np.interp(start_seqs, seqs[order], t[order]))
+    return Truth.build(t, v.reshape(-1, len(JOINT_COLS)), starts), by_seq
+
+
+def same_instant(out: Path, info: dict[str, Any], cut_ns: int) -> list[dict[str, Any]]:
+    """Every consumer against the recorded hand at the same instant (after warm-up)."""
+    from services.arm_commander.config import ArmConfig
+    from services.stack import same_instant as si
+
+    raw = out / "raw"
+    truth, by_seq = _truth(raw, info)
+    window = 2.0 * float(info.get("in_order_mean_ms") or 0.0) + 100.0
+    norm = None
+    why = ""
+    try:
+        from services.predictor.model import PredictorModel
+
+        norm = PredictorModel.load(Path(info["predictor_model"])).normalizer
+    except Exception as exc:  # no model, no normalization: say so rather than invent one
+        why = f"not scored: the model's normalization could not be read ({exc})"
+    results: list[dict[str, Any]] = []
+    cut_ms = cut_ns / 1e6
+    # twin_state: every state it published, per hand
+    rows = [
+        r
+        for r in _read(raw / "shown.csv")
+        if r["consumer"] == "twin_state" and int(r["t_ns"]) >= cut_ns
+    ]
+    if norm is None:
+        results.append(si.not_reported("twin_state", why))
+    elif not rows:
+        results.append(si.not_reported("twin_state", "not reported: no twin states recorded"))
+    else:
+        t, s, r_ = _hand_arrays(rows)
+        res = si.score_hand("twin_state", t, s, r_, truth, norm, take_window_ms=window)
+        res["shown_from"] = _sources(rows)
+        results.append(res)
+    # the page: only with --browser, from what the page recorded (its twin's clock = ours)
+    if info.get("browser", "").startswith("headless"):
+        page = raw / "page_shown.json"
+        status = str(info.get("page_shown") or "not reported")
+        if norm is None:
+            results.append(si.not_reported("page", why))
+        elif not page.exists():
+            results.append(si.not_reported("page", status))
+        else:
+            frames = [f for f in json.loads(page.read_text()) if float(f["t_ms"]) >= cut_ms]
+            t = np.array([float(f["t_ms"]) for f in frames], dtype=np.float64)
+            s = _angle_rows([f.get("shown") for f in frames])
+            r_ = _angle_rows([f.get("raw") for f in frames])
+            res = si.score_hand("page", t, s, r_, truth, norm, take_window_ms=window)
+            res["frames_read"] = len(frames)
+            results.append(res)
+    # the arm commander: every command that followed the glove, at its reach instant
+    cmds = [r for r in _read(raw / "arm_commands.csv") if int(r["t_ns"]) >= cut_ns]
+    if not cmds:
+        results.append(si.not_reported("arm_commander", "not reported: no arm commands recorded"))
+    else:
+        config = ArmConfig.load(None)
+        arm = si.arm_rows(cmds, by_seq, config)
+        if not len(arm.t_reach_ms):
+            results.append(
+                si.not_reported("arm_commander", "not reported: no command followed the glove")
+            )
+        else:
+            results.append(si.score_arm(arm, truth, config, take_window_ms=window))
+    return results
+
+
+def _hand_arrays(rows: list[dict[str, str]]) -> tuple[Any, Any, Any]:
+    def col(prefix: str) -> Any:
+        return np.array(
+            [[float(r[f"{prefix}{j}"]) if r[f"{prefix}{j}"] else np.nan for j in JOINT_COLS]
+             for r in rows],
+            dtype=np.float64,
+        )  # fmt: skip
+
+    t = np.array([int(r["t_ns"]) / 1e6 for r in rows], dtype=np.float64)
+    return t, col("s_"), col("r_")
+
+
+def _angle_rows(rows: list[Any]) -> Any:
+    """Seven angles a row; a missing or malformed one becomes NaN (left out by the scorer)."""
+    out = np.full((len(rows), len(JOINT_COLS)), np.nan)
+    for i, row in enumerate(rows):
+        if isinstance(row, list) and len(row) == len(JOINT_COLS):
+            try:
+                out[i] = [float(x) for x in row]
+            except (TypeError, ValueError):
+                continue
+    return out
+
+
+def _sources(rows: list[dict[str, str]]) -> str:
+    kinds = {r["source"] for r in rows}
+    return kinds.pop() if len(kinds) == 1 else "mixed"
 
 
 def _alignments(raw: Path, cut: int) -> dict[str, Any]:
@@ -223,10 +371,19 @@ def markdown(summary: dict[str, Any], figures: list[Path]) -> str:
         ),
         ("Total delay", "total"),
     ]
+    model = summary.get("model") or {}
+    seen = model.get("people_seen")
     lines = [
         f"# Latency experiment — {scen}",
         "",
-        f"Recording `{run['recording']}` at {run['speed']}× for {run['duration_s']:.0f} s; "
+        *(f"> **{w}**\n" for w in summary.get("warnings", [])),
+        f"Model `{model.get('path')}`, which saw people "
+        f"{', '.join(seen) if seen else '(its provenance names none)'}; replayed "
+        f"{', '.join(model.get('replayed_people') or ['?'])} "
+        f"({'IN-SAMPLE' if model.get('in_sample') else 'out-of-sample'}).",
+        "",
+        f"Recording `{run['recording']}` ({run.get('signs', 'all')} signs) at {run['speed']}× "
+        f"for {run['duration_s']:.0f} s; "
         f"emulated link `{run['delay_model']}` "
         f"(mean {run['emulated_one_way_mean_ms']['up']:.2f} ms each direction) between the edge "
         "host (glove_ingest, edge probe) and the broker.",
@@ -288,6 +445,8 @@ def markdown(summary: dict[str, Any], figures: list[Path]) -> str:
                 f"| {label} | {a['lag_ms']:.0f} | {a['rmse_deg']:.2f} "
                 f"| {a['rmse_at_zero_deg']:.2f} | {a['n']:.0f} |"
             )
+    lines += _same_instant_md(summary.get("same_instant") or [])
+    lines += _machine_md(summary)
     clock = summary["clock"]
     if clock:
         lines += [
@@ -312,6 +471,96 @@ def markdown(summary: dict[str, Any], figures: list[Path]) -> str:
     lines += [f"- `{p.name}`" for p in figures]
     lines += ["- `raw/*.csv`: every observation; `run/*.log`: each service's log", ""]
     return "\n".join(lines)
+
+
+SAME_INSTANT_NAMES = {
+    "twin_state": "twin_state (every state published, per hand)",
+    "page": "the 3D page (every frame it reported)",
+    "arm_commander": "arm commander (every glove command, at its reach instant)",
+}
+
+
+def _cell(x: dict[str, Any] | None, key: str, fmt: str) -> str:
+    return "—" if x is None else format(x[key], fmt)
+
+
+def _same_instant_md(items: list[dict[str, Any]]) -> list[str]:
+    lines = [
+        "",
+        "## Same-instant error",
+        "",
+        "Each consumer against the recorded hand at the same instant (clock-corrected): what it "
+        "showed or commanded (**shown**), and what showing the newest real sample would have "
+        "given (**raw**). MSE normalized as in `greentwin predictor evaluate` (the arm: by each "
+        "joint's range), RMSE in degrees. Within takes: without the instants soon after the "
+        "replay jumps to a new take.",
+        "",
+        "| consumer | n | MSE shown | MSE raw | shown ÷ raw | RMSE shown (°) | RMSE raw (°) "
+        "| within takes: n, shown ÷ raw |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for c in items:
+        name = SAME_INSTANT_NAMES.get(c["consumer"], c["consumer"])
+        if c.get("shown") is None:
+            lines.append(f"| {name} | 0 | {c.get('not_reported', 'not reported')} | | | | | |")
+            continue
+        ratio = c.get("shown_vs_raw")
+        w = c.get("within_takes") or {}
+        wr = w.get("shown_vs_raw")
+        lines.append(
+            f"| {name} | {c['n']} | {_cell(c['shown'], 'mse', '.6f')} "
+            f"| {_cell(c['raw'], 'mse', '.6f')} | {'—' if ratio is None else f'{ratio:.2f}'} "
+            f"| {_cell(c['shown'], 'rmse_deg', '.2f')} | {_cell(c['raw'], 'rmse_deg', '.2f')} "
+            f"| {w.get('n', '—')}, {'—' if wr is None else f'{wr:.2f}'} |"
+        )
+    arm = next((c for c in items if c["consumer"] == "arm_commander" and c.get("shown")), None)
+    if arm is not None:
+        cmd = arm.get("commanded")
+        aim_from = (
+            "the commander"
+            if arm["aim_from"] == "fields"
+            else "the sample each command acted on (the commander sends no aim)"
+        )
+        lines += [
+            "",
+            f"Arm: joints {', '.join(arm['joints'])}; aim from {aim_from}"
+            f"; the joints actually sent (after smoothing and limits): MSE "
+            f"{_cell(cmd, 'mse', '.6f')}, RMSE {_cell(cmd, 'rmse_deg', '.2f')}°.",
+        ]
+    return lines
+
+
+def _machine_md(summary: dict[str, Any]) -> list[str]:
+    m = summary.get("machine")
+    if not m:
+        return []
+    st = summary.get("starved") or {}
+    ls, le = m.get("load_start") or [float("nan")] * 3, m.get("load_end") or [float("nan")] * 3
+    lag = m.get("loop_lag")
+    lines = [
+        "",
+        "## The machine",
+        "",
+        f"{m.get('cores')} cores; load average {ls[0]:.2f} / {ls[1]:.2f} / {ls[2]:.2f} at the "
+        f"start, {le[0]:.2f} / {le[1]:.2f} / {le[2]:.2f} at the end, 1-min max "
+        f"{m.get('load1_max') or float('nan'):.2f}. "
+        + (
+            f"The experiment's event loop (the relay): timer lag p50 {lag['p50_ms']:.2f} ms, "
+            f"p99 {lag['p99_ms']:.2f}, max {lag['max_ms']:.1f}. "
+            if lag
+            else ""
+        )
+        + ("**Starved** (see the warning above)." if st.get("starved") else "Not starved."),
+        "",
+        "| process | CPU (s) | CPU share | waited for a CPU (ms) | per slice (ms) | wait share |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for name, p in (m.get("processes") or {}).items():
+        lines.append(
+            f"| {name} | {p['cpu_s']:.2f} | {100 * p['cpu_share']:.0f} % | {p['wait_ms']:.0f} "
+            f"| {p['wait_per_slice_ms']:.2f} | {100 * p['wait_share']:.0f} % |"
+        )
+    return lines
 
 
 def build(out: Path, warmup_s: float = 3.0) -> dict[str, Any]:
