@@ -224,7 +224,7 @@ class Probe:
             self.rec.row(
                 "shown",
                 "twin_state",
-                int(view.t_ns - off),
+                view.t_ns - round(off),
                 view.glove,
                 view.seq,
                 view.source,
@@ -280,11 +280,11 @@ class Probe:
         )
         self.rec.row(
             "arm_commands",
-            int(v.t_ns - off),
+            v.t_ns - round(off),
             v.arm,
             v.seq,
             v.source,
-            None if v.t_reach_ns is None else int(v.t_reach_ns - off),
+            None if v.t_reach_ns is None else v.t_reach_ns - round(off),
             glove,
             input_seq,
             *v.joints,

@@ -96,13 +96,17 @@ class Truth:
         return out, ok
 
     def after_take_start(self, t_ms: npt.ArrayLike, window_ms: float) -> Mask:
-        """Whether each instant lies within `window_ms` after the start of a take."""
+        """Whether each instant lies between the last sample before a take's start (the truth
+        there is a jump from one take to the next) and `window_ms` after that start."""
         t = np.asarray(t_ms, dtype=np.float64).reshape(-1)
-        if not len(self.take_starts_ms):
+        starts = self.take_starts_ms
+        if not len(starts):
             return np.zeros(len(t), dtype=bool)
-        i = np.searchsorted(self.take_starts_ms, t, side="right") - 1
-        last = self.take_starts_ms[np.clip(i, 0, None)]
-        out: Mask = (i >= 0) & (t - last < window_ms)
+        before = np.searchsorted(self.t_ms, starts) - 1
+        lo = np.where(before >= 0, self.t_ms[np.clip(before, 0, None)], starts)
+        lo = np.minimum(lo, starts)
+        k = np.searchsorted(lo, t, side="left") - 1
+        out: Mask = (k >= 0) & (t < starts[np.clip(k, 0, None)] + window_ms)
         return out
 
 
@@ -198,14 +202,17 @@ def arm_normalizer(config: ArmConfig, names: Sequence[str]) -> MinMaxNormalizer:
     )
 
 
+def _hand(h: npt.ArrayLike) -> HandAngles:
+    a = np.asarray(h, dtype=np.float64)
+    return HandAngles.from_array(np.concatenate([np.clip(a[:5], 0.0, 45.0), wrap180(a[5:])]))
+
+
 def mapped(hands: F64, config: ArmConfig) -> F64:
     """The commander's hand → joints mapping of each row (NaN rows stay NaN)."""
     out = np.full((len(hands), len(ARM_JOINTS)), np.nan)
     for i, h in enumerate(hands):
-        if not np.isfinite(h).all():
-            continue
-        hand = np.concatenate([np.clip(h[:5], 0.0, 45.0), wrap180(h[5:])])
-        out[i] = hand_to_joints(HandAngles.from_array(hand), config)
+        if np.isfinite(h).all():
+            out[i] = hand_to_joints(_hand(h), config)
     return out
 
 
@@ -255,7 +262,7 @@ def arm_rows(
             ar_ok = all(r.get(f"raw_{j}") not in (None, "") for j in ARM_JOINTS)
             ar = [float(r[f"raw_{j}"]) for j in ARM_JOINTS] if ar_ok else [np.nan] * 6
         elif last_hand is not None:
-            a = list(hand_to_joints(HandAngles.from_array(np.asarray(last_hand)), config))
+            a = list(hand_to_joints(_hand(last_hand), config))
             ar = a
         else:
             continue

@@ -2,11 +2,23 @@
 
 from __future__ import annotations
 
+import csv
+from pathlib import Path
+
 from services.latency_probe import metrics
 from services.latency_probe.service import Probe
 from services.latency_probe.settings import ProbeSettings
 from shared.mqtt import Bus
-from shared.schemas import GloveSample, HandAngles, Hop, now_ns
+from shared.schemas import (
+    ArmCommand,
+    ArmJoints,
+    GloveSample,
+    HandAngles,
+    HandView,
+    Hop,
+    TwinState,
+    now_ns,
+)
 from shared.settings import BusSettings
 
 HAND = HandAngles(thumb=10, index=20, middle=30, ring=40, little=45, palm_x=-12.5, palm_y=80)
@@ -55,3 +67,37 @@ async def test_glove_ids_are_bounded() -> None:
         await p.on_sample(sample(g, 0), {})
     assert sorted(p.gloves) == ["a", "b"]
     assert count("glove_sample", "too_many_gloves") == before + 2
+
+
+async def test_twin_states_and_arm_commands_are_recorded_for_the_same_instant_measure(
+    tmp_path: Path,
+) -> None:
+    p = probe(record_dir=str(tmp_path))
+    s = sample("glove1", 41)
+    await p.on_sample(s, {})
+    view = HandView(glove="glove1", real=HAND, real_seq=41, shown="real")
+    state = TwinState(version=1, t_ns=now_ns(), mode="Real2Digital", hands=(view,))
+    await p.on_twin(state, {})
+    j = ArmJoints(base=1, shoulder=2, elbow=3, wrist_pitch=0, wrist_roll=0, gripper=4)
+    t = now_ns()
+    hops = (*s.hops, Hop(service="arm_commander", rx_ns=t, tx_ns=t))
+    cmd = ArmCommand(
+        arm="arm1", seq=3, joints=j, t_ns=t, expires_ns=t + 10**8, source="glove", hops=hops
+    )
+    await p.on_arm_command(cmd, {})
+    p.rec.close()
+    with (tmp_path / "shown.csv").open() as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["consumer"] == "twin_state" and row["source"] == "derived"
+    assert int(row["t_ns"]) == state.t_ns and row["seq"] == "41"
+    assert float(row["s_little"]) == 45.0 and float(row["r_palm_y"]) == 80.0
+    with (tmp_path / "arm_commands.csv").open() as f:
+        (row,) = list(csv.DictReader(f))
+    assert row["input_seq"] == "41" and row["glove"] == "glove1" and row["source"] == "glove"
+    assert float(row["j_gripper"]) == 4.0 and row["aim_base"] == "" and row["t_reach_ns"] == ""
+
+    # an arm commander on a host whose clock is not known yet: not recorded, counted
+    p = probe(host_of={"arm_commander": "edge"}, peers=["edge"])
+    before = count("arm_command", "clock_unknown")
+    await p.on_arm_command(cmd, {})
+    assert count("arm_command", "clock_unknown") == before + 1

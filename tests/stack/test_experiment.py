@@ -11,10 +11,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
 from services.stack.broker import REPO_ROOT
+from services.stack.experiment_cli import app
 
 pytestmark = pytest.mark.integration
+FIXTURE_001 = REPO_ROOT / "tests" / "fixtures" / "asl_small" / "001"
 
 
 def run_group(argv: list[str], *, cwd: Path, env: dict[str, str], timeout: float) -> Result:
@@ -63,11 +66,11 @@ def test_short_edge_run_writes_the_report(tmp_path: Path) -> None:
             "--out",
             str(out),
             "--recording",
-            str(REPO_ROOT / "tests" / "fixtures" / "asl_small" / "001"),
+            str(FIXTURE_001),  # person 001: the default model saw them
         ],
         cwd=REPO_ROOT,
         env={**os.environ, "COLUMNS": "120"},
-        timeout=90,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert f"report: {out / 'report.md'}" in proc.stdout
@@ -92,6 +95,26 @@ def test_short_edge_run_writes_the_report(tmp_path: Path) -> None:
     assert net is not None and 19.0 < net < 200.0  # generous: the machine is shared
     assert summary["table1"]["paper"]["network"] == 20.74
     assert summary["stages"]["network:glove_ingest>latency_probe"]["n"] > 100
+    # the same-instant measure (issue 16): the keys other tools read
+    assert summary["duration_s"] == 8 and summary["recording"] == str(FIXTURE_001)
+    assert summary["model"]["path"].endswith("people_001-015.pt")
+    assert summary["model"]["people_seen"] == [f"{i:03d}" for i in range(1, 16)]
+    # replaying a person the model saw is flagged: terminal, summary and report
+    assert summary["model"]["in_sample"] is True and summary["model"]["replayed_people"] == ["001"]
+    assert "WARNING: in-sample" in proc.stderr
+    assert any(w.startswith("WARNING: in-sample") for w in summary["warnings"])
+    by = {c["consumer"]: c for c in summary["same_instant"]}
+    assert list(by) == ["twin_state", "arm_commander"]  # no page without --browser
+    for c in by.values():
+        assert c["n"] > 50, c
+        for kind in ("raw", "shown"):
+            assert 0 <= c[kind]["mse"] < 1 and 0 <= c[kind]["rmse_deg"] < 90, c
+    assert by["arm_commander"]["joints"] == ["base", "shoulder", "elbow", "gripper"]
+    # the machine: load average at both ends, the loop lag, a verdict
+    machine = summary["machine"]
+    assert len(machine["load_start"]) == 3 and len(machine["load_end"]) == 3
+    assert machine["loop_lag"]["n"] > 100 and "predictor" in machine["processes"]
+    assert isinstance(summary["starved"]["starved"], bool)
     # the edge host's clock is ours: the estimate must contain 0
     clock = summary["clock"]
     assert abs(clock["offset_ms"]) <= clock["uncertainty_ms"]
@@ -102,6 +125,10 @@ def test_short_edge_run_writes_the_report(tmp_path: Path) -> None:
     report = (out / "report.md").read_text()
     assert "| Network latency (one-way, ingest → " in report
     assert "render stage: not measured" in report
+    assert "## Same-instant error" in report and "IN-SAMPLE" in report
+    assert "## The machine" in report
+    assert (out / "raw" / "shown.csv").stat().st_size > 0
+    assert (out / "raw" / "arm_commands.csv").stat().st_size > 0
 
     # the paper's two-column Table 1 from two report folders (here the same run twice)
     both = subprocess.run(
@@ -127,3 +154,39 @@ def test_short_edge_run_writes_the_report(tmp_path: Path) -> None:
     table = (tmp_path / "combined" / "table1.md").read_text()
     assert f"| Network latency | {net:.2f} | 20.74 | {net:.2f} | 70.68 |" in table
     assert (tmp_path / "combined" / "fig9_network_one_way.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--scenario", "moon"], "moon"),
+        (["--duration", "1"], "--duration"),
+        (
+            ["--model", "/nonexistent/model.pt"],
+            "--model: no such model file: /nonexistent/model.pt",
+        ),
+        (["--recording", "/nonexistent/take"], "--recording: no such file or folder"),
+        (["--duration", "10", "--warmup", "10"], "--warmup must be"),
+        (["--speed", "0"], "--speed must be > 0"),
+        (["--delay-model", "lognormal:3"], "bad delay model 'lognormal:3'"),
+        (["--signs", "moving"], "moving"),
+        (["--recording", str(FIXTURE_001), "--signs", "static"], "no takes"),
+    ],
+)
+def test_bad_options_exit_2_with_a_clear_message(
+    args: list[str], message: str, tmp_path: Path
+) -> None:
+    """Refused before anything starts: no broker, no folder."""
+    if "--recording" in args and "static" in args:
+        # a person's folder without the data set's sign index: the fixture's takes of one
+        # person copied without a's take, so none is static
+        person = tmp_path / "data" / "001"
+        person.mkdir(parents=True)
+        for f in FIXTURE_001.glob("*.csv"):
+            if not f.name.startswith("a_"):
+                (person / f.name).write_bytes(f.read_bytes())
+        args = ["--recording", str(person), "--signs", "static"]
+    res = CliRunner().invoke(app, ["latency", *args, "--out", str(tmp_path / "out")])
+    assert res.exit_code == 2, res.output
+    assert message in res.output
+    assert not (tmp_path / "out").exists()
