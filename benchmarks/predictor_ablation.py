@@ -54,6 +54,9 @@ def main() -> None:
     ap.add_argument("--pretrain-windows", type=int, default=DDPGConfig.pretrain_windows)
     args = ap.parse_args()
     torch.set_num_threads(1)
+    overlap = sorted(set(args.train_users.split(",")) & set(args.test_users.split(",")))
+    if overlap:
+        ap.error(f"--test-users must be people the models never see; {overlap} are trained on")
     tr = [args.data / u for u in args.train_users.split(",")]
     te = [args.data / u for u in args.test_users.split(",")]
     train_ts, test_ts = load_takes(tr, args.signs), load_takes(te, "dynamic")

@@ -20,6 +20,7 @@ import torch
 
 from services.predictor.data import ROLL, horizon_steps, load_takes, wrap_deg
 from services.predictor.engine import predict_deg
+from services.predictor.evaluate import people_seen
 from services.predictor.model import PredictorModel
 from services.predictor.online import OnlineAdapter
 from services.predictor.settings import PredictorSettings
@@ -53,6 +54,10 @@ def main() -> None:
     )
     k = horizon_steps(args.horizon_ms)
     ts = load_takes(args.data, args.signs)  # type: ignore[arg-type]
+    seen = sorted(set(people_seen(frozen)) & set(ts.users))
+    print(f"model {args.model} saw {people_seen(frozen) or 'no people it names'}")
+    if seen:
+        print(f"WARNING: in-sample — the model saw {seen}: these numbers are optimistic")
     err_a, err_f = [], []
     t0 = time.perf_counter()
     seq = 0
