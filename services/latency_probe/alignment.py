@@ -5,16 +5,22 @@ twin showed (a real sample or a prediction) at the moment it showed it. If the t
 the hand by L ms, what it shows at τ is the true hand at τ − L. We search L over a grid and
 keep the one with the least mean squared error; the error left there says how faithful the
 shown motion is once its delay is taken out. L < 0: the twin shows the hand ahead of time.
+
+Angles that wrap (the palm's roll and pitch, `periodic` columns) are interpolated unwrapped
+and compared as the smallest angle between them: a prediction of −179.9° for a hand at 180°
+is 0.1° off, not 359.9°.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 Array = npt.NDArray[np.float64]
+PALM = (5, 6)  # palm_x, palm_y in the seven angles (shared.schemas.JOINTS)
 
 
 @dataclass(frozen=True)
@@ -34,6 +40,7 @@ def best_lag(
     lags_ms: Array | None = None,
     min_points: int = 20,
     min_motion_deg: float = 0.5,
+    periodic: Sequence[int] = PALM,
 ) -> Alignment | None:
     """None when there is too little overlap, or the hand hardly moved (no lag to see)."""
     tt = np.asarray(true_t_ms, dtype=np.float64)
@@ -43,7 +50,10 @@ def best_lag(
     if len(tt) < 2 or len(st) < min_points:
         return None
     order = np.argsort(tt, kind="stable")
-    tt, tv = tt[order], tv[order]
+    tt, tv = tt[order], tv[order].copy()
+    wrap = [j for j in periodic if j < tv.shape[1]]
+    if wrap:
+        tv[:, wrap] = np.unwrap(tv[:, wrap], period=360.0, axis=0)
     if float(np.max(np.std(tv, axis=0))) < min_motion_deg:
         return None
     grid = np.arange(-200.0, 301.0, 1.0) if lags_ms is None else np.asarray(lags_ms, float)
@@ -56,7 +66,10 @@ def best_lag(
         err = np.zeros(q.shape)
         for j in range(dims):
             ref = np.interp(q.ravel(), tt, tv[:, j]).reshape(q.shape)
-            err += (sv[None, :, j] - ref) ** 2
+            d = sv[None, :, j] - ref
+            if j in wrap:
+                d = (d + 180.0) % 360.0 - 180.0
+            err += d**2
         n = ok.sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             out = (err * ok).sum(axis=1) / (n * dims)

@@ -120,3 +120,18 @@ def test_alignment_refuses_a_hand_that_does_not_move() -> None:
     t = np.arange(100) * 20.0
     still = np.full((100, 7), 10.0)
     assert best_lag(t, still, t + 5, still) is None
+
+
+def test_alignment_compares_palm_angles_across_the_wrap() -> None:
+    """A roll near ±180° shown as −179.9 for 180 is 0.1° off (the predictor wraps its roll;
+    a replayed roll is clipped to ±180), and the truth is interpolated the short way."""
+    t, vals = _trajectory()
+    vals[:, 5] = 180.0 + 8.0 * np.sin(t / 1000.0 * 2 * np.pi * 0.7)
+    truth = vals.copy()
+    truth[:, 5] = (truth[:, 5] + 180.0) % 360.0 - 180.0  # wrapped, as a glove sends it
+    shown_t = t[50:350] + 30.0
+    shown_v = truth[50:350].copy()
+    shown_v[:, 5] = np.where(shown_v[:, 5] > 0, shown_v[:, 5] - 360.0, shown_v[:, 5] + 360.0)
+    al = best_lag(t, truth, shown_t, shown_v)
+    assert al is not None and al.lag_ms == pytest.approx(30.0, abs=2.0)
+    assert al.rmse_deg < 0.5
