@@ -85,6 +85,25 @@ class Ports:
     devtools: int = 0  # the browser's remote-debugging port (to read the page's record)
 
 
+def max_age_ms(cfg: ExperimentConfig) -> int:
+    """Samples older than this are never acted on; the cloud preset's link alone is longer
+    than the edge's 100 ms (docs/decisions.md, "age limit")."""
+    return 100 if cfg.scenario == "edge" else 400
+
+
+def arm_config_file(cfg: ExperimentConfig) -> Path:
+    """The arm's config for the run: the default arm, its watchdog's halt time set to the age
+    limit. In the cloud scenario the glove's samples reach the edge arm through the cloud
+    broker (two links, ~170 ms): with the default 100 ms halt time (counted from when a sample
+    was sensed) the arm would hold still for the whole run and command nothing."""
+    from services.arm_commander.config import DEFAULT
+
+    path = cfg.out / "run" / "arm_config.json"
+    halt = max(DEFAULT.halt_after_s, max_age_ms(cfg) / 1e3)
+    path.write_text(DEFAULT.model_copy(update={"halt_after_s": halt}).model_dump_json(indent=1))
+    return path
+
+
 def service_env(
     cfg: ExperimentConfig, name: str, broker: MosquittoBroker, ports: Ports
 ) -> dict[str, str]:
@@ -124,6 +143,7 @@ def service_env(
             "GREENTWIN_ARM_GLOVE": cfg.glove,
             "GREENTWIN_ARM_DRIVER": "servo_model",
             "GREENTWIN_ARM_DEFAULT_MODE": "Real2Digital",
+            "GREENTWIN_ARM_CONFIG_FILE": str(run / "arm_config.json"),
         },
         "predictor": {"GREENTWIN_PREDICTOR_LINK": cfg.scenario}
         | ({"GREENTWIN_PREDICTOR_MODEL": str(cfg.predictor_model)} if cfg.predictor_model else {}),
@@ -290,6 +310,7 @@ async def run_experiment(
     """Run the pipeline for `duration_s`; returns what ran (the report reads cfg.out/raw)."""
     (cfg.out / "run").mkdir(parents=True, exist_ok=True)
     (cfg.out / "raw").mkdir(parents=True, exist_ok=True)
+    arm_config_file(cfg)
     broker = MosquittoBroker(cfg.out / "run" / "mosquitto")
     broker.start()
     model_spec = cfg.delay_model or cfg.scenario

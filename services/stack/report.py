@@ -262,9 +262,16 @@ def same_instant(out: Path, info: dict[str, Any], cut_ns: int) -> list[dict[str,
     # the arm commander: every command that followed the glove, at its reach instant
     cmds = [r for r in _read(raw / "arm_commands.csv") if int(r["t_ns"]) >= cut_ns]
     if not cmds:
-        results.append(si.not_reported("arm_commander", "not reported: no arm commands recorded"))
+        results.append(
+            si.not_reported(
+                "arm_commander",
+                "not reported: no arm commands recorded (a halted arm or one in "
+                "Digital2Digital sends none; see run/arm_commander.log)",
+            )
+        )
     else:
-        config = ArmConfig.load(None)
+        own = out / "run" / "arm_config.json"
+        config = ArmConfig.load(own if own.exists() else None)
         arm = si.arm_rows(cmds, by_seq, config)
         if not len(arm.t_reach_ms):
             results.append(
