@@ -5,7 +5,12 @@ sample (`Selector.observe`, per glove), every candidate at once (`candidates_deg
 Kalman, ridge, the learned model), the normalization, and the choice (`Selector.serve`, per
 glove). Goal: ≤ 50 µs per glove per sample, batched.
 
-    python benchmarks/predictor_candidates.py --repeat 300 --batches 1,10,100
+Two rows per batch size: `one` is a single horizon (`--horizon-ms`, what the service served
+before trajectories), `trajectory` is what it serves now: every candidate at every horizon of
+the model (`candidate_steps_deg`, one actor call), the selector's choice per step, and with
+`--messages` also the `Prediction` messages built (`Predictor._prediction`).
+
+    python benchmarks/predictor_candidates.py --repeat 300 --batches 1,10,100 --messages
 """
 
 from __future__ import annotations
@@ -17,9 +22,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from services.predictor.engine import candidates_deg
+from services.predictor.engine import candidate_steps_deg, candidates_deg, to_message_range
 from services.predictor.model import PredictorModel
 from services.predictor.selector import Selector, bank_for_model
+from services.predictor.service import Predictor, _Pending
+from shared.schemas import GloveSample, HandAngles
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,6 +37,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=300)
     ap.add_argument("--batches", default="1,10,100")
     ap.add_argument("--horizon-ms", type=int, default=20)
+    ap.add_argument("--messages", action="store_true", help="also build the Prediction messages")
     args = ap.parse_args()
     torch.set_num_threads(1)
     model = PredictorModel.load(args.model)
@@ -38,25 +46,46 @@ def main() -> None:
     k = args.horizon_ms // 20
     rng = np.random.default_rng(0)
     print(f"model {args.model.name}, candidates {', '.join(bank.names)}, horizon {20 * k} ms")
-    print(f"{'gloves':>7}{'p50 µs/batch':>14}{'p99 µs/batch':>14}{'p50 µs/glove':>14}"
-          f"{'p99 µs/glove':>14}")  # fmt: skip
+    print(f"{'path':>11}{'gloves':>7}{'p50 µs/batch':>14}{'p99 µs/batch':>14}"
+          f"{'p50 µs/glove':>14}{'p99 µs/glove':>14}")  # fmt: skip
+    ks = tuple(sorted(model.horizons))
     for n in (int(b) for b in args.batches.split(",")):
-        sel = Selector(bank.names)
-        gloves = [f"g{i}" for i in range(n)]
         walk = np.cumsum(rng.normal(0, 1.0, (args.repeat + 40, n, 7)), axis=0) + 20.0
-        times = []
-        for step in range(20, args.repeat + 20):
-            wins = np.transpose(walk[step - 19 : step + 1], (1, 0, 2))  # (n, 20, 7)
-            t0 = time.perf_counter()
-            truth = norm.transform(wins[:, -1])
-            sel.observe_batch(gloves, [step] * n, truth)
-            cands = norm.transform(candidates_deg(bank, norm, wins, k))
-            _, hands = sel.serve_batch(gloves, [step] * n, k, cands)
-            norm.inverse(hands)
-            times.append((time.perf_counter() - t0) * 1e6)
-        t = np.asarray(times[20:])
-        p50, p99 = np.percentile(t, 50), np.percentile(t, 99)
-        print(f"{n:>7}{p50:>14.1f}{p99:>14.1f}{p50 / n:>14.2f}{p99 / n:>14.2f}")
+        for path in ("one", "trajectory"):
+            sel = Selector(bank.names)
+            gloves = [f"g{i}" for i in range(n)]
+            times = []
+            for step in range(20, args.repeat + 20):
+                wins = np.transpose(walk[step - 19 : step + 1], (1, 0, 2))  # (n, 20, 7)
+                t0 = time.perf_counter()
+                truth = norm.transform(wins[:, -1])
+                sel.observe_batch(gloves, [step] * n, truth)
+                if path == "one":
+                    cands = norm.transform(candidates_deg(bank, norm, wins, k))
+                    _, hands = sel.serve_batch(gloves, [step] * n, k, cands)
+                    out = norm.inverse(hands)
+                else:
+                    many = norm.transform(candidate_steps_deg(bank, norm, wins, ks))
+                    _, served = sel.serve_steps(gloves, [step] * n, ks, many)
+                    out = to_message_range(norm.inverse(served).reshape(-1, 7)).reshape(
+                        served.shape
+                    )
+                    if args.messages:
+                        for g in range(n):
+                            item = _Pending(_sample(f"g{g}", step, wins[g, -1]), 0)
+                            Predictor._prediction(None, item, ks, k, out[:, g], "x")  # type: ignore[arg-type]
+                times.append((time.perf_counter() - t0) * 1e6)
+            t = np.asarray(times[20:])
+            p50, p99 = np.percentile(t, 50), np.percentile(t, 99)
+            print(f"{path:>11}{n:>7}{p50:>14.1f}{p99:>14.1f}{p50 / n:>14.2f}{p99 / n:>14.2f}")
+
+
+def _sample(glove: str, seq: int, hand: np.ndarray) -> GloveSample:
+    angles = to_message_range(hand[None, :])[0]
+    return GloveSample(
+        glove=glove, seq=seq, t_sense_ns=10**18 + seq * 20_000_000,
+        hand=HandAngles.from_array(angles), source="synthetic",
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

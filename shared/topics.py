@@ -153,7 +153,7 @@ GLOVE_PREDICTED = TopicSpec(
     False,
     2,
     ("predictor",),
-    "The hand predicted at t_target_ns.",
+    "The hand predicted after sample seq: a trajectory, a point per served horizon (v2).",
     lane="data",
     identity=(("glove", "glove"),),
     stamp="t_sense_ns",

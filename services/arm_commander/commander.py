@@ -1,14 +1,17 @@
 """The commander's state machine, without MQTT: inputs in, commands, replies and state out.
 
-Mode decides the input (Real2Digital: glove samples; Digital2Real and Digital2Digital: twin
-arm targets) and the driver (Digital2Digital always runs a servo model, never the hardware).
-Every command passes the `Supervisor` (watchdog, e-stop) and the limiter (`step_towards`).
+Mode decides the input (Real2Digital: glove samples, aimed through the followed glove's
+predicted trajectory at the instant the command reaches the arm; Digital2Real and
+Digital2Digital: twin arm targets) and the driver (Digital2Digital always runs a servo model,
+never the hardware). Every command passes the `Supervisor` (watchdog, e-stop, judged by real
+samples only) and the limiter (`step_towards`).
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Literal
 
@@ -40,10 +43,12 @@ from shared.schemas import (
     GloveSample,
     Hop,
     Mode,
+    Prediction,
     TwinMode,
     now_ns,
 )
 from shared.schemas.arm import ArmStatus
+from shared.trajectory import sample_at
 
 log = logging.getLogger("greentwin.arm")
 Source = Literal["glove", "twin"]
@@ -67,6 +72,8 @@ class Commander:
         max_age_s: float = 0.1,
         max_gloves: int = 64,
         guard: CollisionGuard | None = None,
+        serial_latency_s: float = 0.002,
+        servo_latency_s: float | None = None,
     ) -> None:
         self.arm = arm
         self.config = config
@@ -95,6 +102,21 @@ class Commander:
         self.input_rx_ns: int | None = None
         self.max_age_s = max_age_s
         self.max_gloves = max_gloves
+        # Actuation latency: a command reaches the arm this long after it is sent (the serial
+        # frame, then the servos); a glove command aims at the hand predicted for then.
+        self.serial_latency_s = serial_latency_s
+        self.servo_latency_s = (
+            servo_latency_s
+            if servo_latency_s is not None
+            else max(config.servo(j).latency_s for j in ARM_JOINTS)
+        )
+        self.follow: GloveSample | None = None  # the newest sample that set the glove goal
+        self.prediction: Prediction | None = None  # the newest usable one of its glove
+        self._bases: deque[tuple[int, int]] = deque(maxlen=8)  # its glove's recent samples
+        self._ema_key: tuple[str, int, int] | None = None  # the sample of the last EMA step
+        self.aim: Joints | None = None  # the last glove aim (mapped, before smoothing/limits)
+        self.aim_raw: Joints | None = None
+        self.aim_predicted = False
         self.store = store
         self.latch_dirty = False
         self.latch = store.load() if store is not None else Latch()
@@ -119,6 +141,11 @@ class Commander:
 
     def _drop(self, reason: str) -> None:
         metrics.DROPPED.labels(self.arm, reason).inc()
+
+    def actuation_latency_s(self) -> float:
+        """Command sent → arm there: the servos, plus the serial frame to a hardware board."""
+        serial = self.serial_latency_s if self.driver.kind == "serial" else 0.0
+        return serial + self.servo_latency_s
 
     # -- inputs -------------------------------------------------------------------------
     def on_sample(self, s: GloveSample, rx_ns: int) -> bool:
@@ -147,12 +174,70 @@ class Commander:
         if not self.sup.input_arrived(now, sensed_at=now - max(0.0, age_s)):
             self._drop("estop")
             return False
-        self.goal, _ = clamp_to_limits(
-            self.smoother(hand_to_joints(s.hand, self.config)), self.config
-        )
+        if self.follow is None or self.follow.glove != s.glove:
+            self._bases.clear()  # another glove: its predictions only from now on
+            self.prediction = None
+        self.follow = s
+        self._bases.append((s.seq, s.t_sense_ns))
         self.goal_source, self.goal_expires_ns = "glove", None
+        self._aim_glove(now_ns())
         self.input_hops, self.input_rx_ns = s.hops[-15:], rx_ns
         return True
+
+    def on_prediction(self, p: Prediction) -> bool:
+        """A predicted trajectory; True when it may aim the next glove commands. Only one
+        made from a recent sample of the glove being followed, within the age limit; it
+        never feeds the watchdog (real samples only) and never moves the arm by itself."""
+        if self.glove is not None and p.glove != self.glove:
+            self._drop("prediction_other_glove")
+            return False
+        if self.mode != "Real2Digital":
+            self._drop("prediction_mode")
+            return False
+        if self.follow is None or p.glove != self.follow.glove:
+            self._drop("prediction_other_glove")
+            return False
+        if (p.seq, p.t_sense_ns) not in self._bases:
+            self._drop("prediction_unknown_base")  # not a sample of this glove we followed
+            return False
+        if (now_ns() - p.t_sense_ns) / 1e9 > self.max_age_s:
+            self._drop("prediction_stale")
+            return False
+        held = self.prediction
+        if held is not None and (p.t_sense_ns, p.seq) <= (held.t_sense_ns, held.seq):
+            self._drop("prediction_old")
+            return False
+        self.prediction = p
+        return True
+
+    def fresh_prediction(self, t_ns: int) -> Prediction | None:
+        """The held prediction, if it may still be used at `t_ns`: made from a recent sample
+        of the followed glove, that sample within the age limit."""
+        p, f = self.prediction, self.follow
+        if p is None or f is None or p.glove != f.glove:
+            return None
+        if (p.seq, p.t_sense_ns) not in self._bases:
+            return None
+        if (t_ns - p.t_sense_ns) / 1e9 > self.max_age_s:
+            return None
+        return p
+
+    def _aim_glove(self, t_ns: int) -> None:
+        """The glove goal for a command sent at `t_ns`: the hand at t_ns + the actuation
+        latency (the trajectory sampled there, `shared/trajectory.py`; the newest sample
+        without a fresh prediction), mapped, smoothed (one EMA step per sample), clamped."""
+        f = self.follow
+        assert f is not None
+        t_reach = t_ns + int(self.actuation_latency_s() * 1e9)
+        p = self.fresh_prediction(t_ns)
+        got = sample_at(t_reach, f, p) if p is not None else None
+        self.aim_raw = hand_to_joints(f.hand, self.config)
+        self.aim_predicted = got is not None and got.predicted
+        self.aim = hand_to_joints(got.hand, self.config) if got is not None else self.aim_raw
+        key = (f.glove, f.seq, f.t_sense_ns)
+        smoothed = self.smoother(self.aim, again=key == self._ema_key)
+        self._ema_key = key
+        self.goal, _ = clamp_to_limits(smoothed, self.config)
 
     def on_target(self, t: ArmTarget, rx_ns: int) -> ArmReply | None:
         """A twin arm target; the reply to publish (None when the target is another arm's)."""
@@ -211,7 +296,7 @@ class Commander:
         event(log, logging.INFO, "mode_changed", arm=self.arm, old=self.mode, new=mode)
         self.mode = mode
         self.goal, self.goal_expires_ns = None, None
-        self.smoother.reset()
+        self._forget_glove()
         self.sup.last_input_s = None  # wait for an input of the new mode; hold until then
         if mode == "Digital2Digital" and self.sim is not self.hardware:
             start = self.motions.get("hw")
@@ -247,9 +332,16 @@ class Commander:
             return False
         self._save(estop=False, estop_by=e.by, estop_reason=e.reason, reset_t_ns=e.t_ns)
         self.goal = None
-        self.smoother.reset()
+        self._forget_glove()
         event(log, logging.WARNING, "estop_reset", arm=self.arm, by=e.by, reason=e.reason)
         return True
+
+    def _forget_glove(self) -> None:
+        """Old inputs are never resumed: after a mode change or an e-stop reset the arm
+        waits for a fresh sample (and a fresh prediction)."""
+        self.smoother.reset()
+        self.follow, self.prediction, self._ema_key = None, None, None
+        self._bases.clear()
 
     def estop_message(self) -> EStop | None:
         """The engaged latch as a message to re-assert on the bus (None when released)."""
@@ -294,8 +386,16 @@ class Commander:
             dt = min(max(now - self.last_step_s, 1e-3), 2 * self.config.period_s)
         source: Literal["glove", "twin", "watchdog", "safe_pose"]
         hops: tuple[Hop, ...] = ()
+        aim: tuple[Joints | None, Joints | None] = (None, None)
         before = motion
         if moving and self.goal is not None:
+            if self.goal_source == "glove" and self.follow is not None:
+                self._aim_glove(t_ns)  # aimed at the instant this command reaches the arm
+                aim = (self.aim, self.aim_raw)
+                metrics.GLOVE_AIM.labels(
+                    self.arm, "predicted" if self.aim_predicted else "sample"
+                ).inc()
+            assert self.goal is not None
             motion, _held = step_towards(self.goal, motion, dt, self.config)
             source = self.goal_source
             if self.input_rx_ns is not None:
@@ -329,6 +429,9 @@ class Commander:
             expires_ns=t_ns + int(self.config.command_ttl_s * 1e9),
             source=source,
             hops=hops,
+            t_reach_ns=t_ns + int(self.actuation_latency_s() * 1e9),
+            aim=joints(aim[0]) if aim[0] is not None else None,
+            aim_raw=joints(aim[1]) if aim[1] is not None else None,
         )
 
     def undo_last_command(self) -> None:

@@ -33,6 +33,12 @@ LATENCY = Histogram(
     ["arm", "driver"],
     buckets=(0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1),
 )
+GLOVE_AIM = Counter(
+    "greentwin_arm_glove_aims",
+    "Glove commands by the hand they aimed at: the predicted trajectory at the instant the "
+    "command reaches the arm, or the newest sample (no fresh prediction).",
+    ["arm", "hand"],
+)
 STATUS = Gauge("greentwin_arm_status", "1 for the arm's current status.", ["arm", "status"])
 COLLISIONS_REFUSED = Counter(
     "greentwin_arm_collisions_refused",

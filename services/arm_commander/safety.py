@@ -42,20 +42,30 @@ def clamp_to_limits(target: Sequence[float], config: ArmConfig) -> tuple[Joints,
 
 @dataclass
 class Smoother:
-    """EMA of the glove's targets: y ← y + a·(x − y); `a` = 1 passes readings through."""
+    """EMA of the glove's targets: y ← y + a·(x − y); `a` = 1 passes readings through.
+
+    One step per glove sample: `again=True` redoes the last step with a new input (the same
+    sample's target re-aimed at a later instant) instead of taking another one, so the
+    smoothing does not depend on how many commands a sample gets.
+    """
 
     weight: float
     _y: list[float] | None = None
+    _before: list[float] | None = None  # the state before the last step
+    _stepped: bool = False
 
-    def __call__(self, x: Sequence[float]) -> Joints:
-        if self._y is None:
+    def __call__(self, x: Sequence[float], *, again: bool = False) -> Joints:
+        if not (again and self._stepped):
+            self._before, self._stepped = self._y, True
+        base = self._before
+        if base is None:
             self._y = list(x)
         else:
-            self._y = [y + self.weight * (v - y) for y, v in zip(self._y, x, strict=True)]
+            self._y = [y + self.weight * (v - y) for y, v in zip(base, x, strict=True)]
         return tuple(self._y)
 
     def reset(self) -> None:
-        self._y = None
+        self._y, self._before, self._stepped = None, None, False
 
 
 @dataclass

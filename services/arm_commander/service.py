@@ -25,13 +25,14 @@ from services.arm_commander.settings import ArmSettings
 from shared.logs import event
 from shared.mqtt import Bus
 from shared.runner import Body, make_bus
-from shared.schemas import ArmCommand, ArmTarget, EStop, GloveSample, TwinMode, now_ns
+from shared.schemas import ArmCommand, ArmTarget, EStop, GloveSample, Prediction, TwinMode, now_ns
 from shared.schemas.arm import ArmStatus
 from shared.topics import (
     ARM_COMMAND,
     ARM_ESTOP,
     ARM_REPLY,
     ARM_STATE,
+    GLOVE_PREDICTED,
     GLOVE_SAMPLE,
     TWIN_ARM_TARGET,
     TWIN_MODE,
@@ -75,6 +76,10 @@ class ArmService:
             max_age_s=bus.settings.max_age_ms / 1e3,
             max_gloves=settings.max_gloves,
             guard=guard,
+            serial_latency_s=settings.serial_latency_ms / 1e3,
+            servo_latency_s=(
+                settings.servo_latency_ms / 1e3 if settings.servo_latency_ms is not None else None
+            ),
         )
         self._lock = asyncio.Lock()
         self._wake = asyncio.Event()
@@ -85,8 +90,10 @@ class ArmService:
     def register(self) -> None:
         if self.settings.glove:
             self.bus.subscribe(GLOVE_SAMPLE, self.on_sample, glove=self.settings.glove)
+            self.bus.subscribe(GLOVE_PREDICTED, self.on_prediction, glove=self.settings.glove)
         else:
             self.bus.subscribe(GLOVE_SAMPLE, self.on_sample)
+            self.bus.subscribe(GLOVE_PREDICTED, self.on_prediction)
         self.bus.subscribe(TWIN_ARM_TARGET, self.on_target)
         self.safety_bus.subscribe(TWIN_MODE, self.on_mode)
         self.safety_bus.subscribe(ARM_ESTOP, self.on_estop, arm=self.settings.arm)
@@ -96,6 +103,11 @@ class ArmService:
     async def on_sample(self, s: GloveSample, _params: Mapping[str, str]) -> None:
         if self.c.on_sample(s, now_ns()):
             self._wake.set()
+
+    async def on_prediction(self, p: Prediction, _params: Mapping[str, str]) -> None:
+        # Taken in, not acted on: the next command (the next sample's, or the control
+        # period's) aims with it. Its own command would double the frames to the board.
+        self.c.on_prediction(p)
 
     async def on_target(self, t: ArmTarget, _params: Mapping[str, str]) -> None:
         reply = self.c.on_target(t, now_ns())

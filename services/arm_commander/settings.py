@@ -41,6 +41,17 @@ class ArmSettings(ServiceSettings):
         Path.home() / ".local/state/greentwin",
         description="where the e-stop latch and the mode survive restarts (one file per arm)",
     )
+    serial_latency_ms: Annotated[float, Field(ge=0, le=1000)] = Field(
+        2.0,
+        description="a command sent → its frame taken in by the arm board (serial driver): "
+        "~1.6 ms on the wire at 115200 baud plus the board's parse (docs/bench/arm.md); part of "
+        "the actuation latency a glove command aims ahead by",
+    )
+    servo_latency_ms: Annotated[float, Field(ge=0, le=1000)] | None = Field(
+        None,
+        description="a frame taken in → the servos there (unset: the arm config's servo model, "
+        "15 ms by default); the other part of the actuation latency",
+    )
     max_gloves: Annotated[int, Field(ge=1, le=4096)] = Field(
         64, description="gloves tracked at once (more are refused and counted)"
     )

@@ -54,6 +54,18 @@ def candidates_deg(bank: CandidateBank, norm: MinMaxNormalizer, windows_deg: F64
     return out
 
 
+def candidate_steps_deg(
+    bank: CandidateBank, norm: MinMaxNormalizer, windows_deg: F64, ks: Sequence[int]
+) -> F64:
+    """`candidates_deg` at every horizon of `ks` at once: (K, C, N, 7) in degrees."""
+    win = windows_deg.copy()
+    shift = turns_to_centre(win[:, -1, ROLL])
+    win[:, :, ROLL] += shift[:, None]
+    out = norm.inverse(bank.predict_steps(norm.transform(win), ks))
+    out[..., ROLL] -= shift
+    return out
+
+
 class ModelBook:
     """The default model and per-user models (`<models_dir>/<user>.pt`), loaded once."""
 

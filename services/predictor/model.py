@@ -86,6 +86,14 @@ def residual_base(x: npt.ArrayLike, k: int, parts: ResidualParts) -> F64:
     return out
 
 
+def residual_base_steps(x: npt.ArrayLike, ks: Sequence[int], parts: ResidualParts) -> F64:
+    """`residual_base` at several horizons from one set of features: (K, N, 7)."""
+    z = np.asarray(x, np.float64)
+    coef = np.stack([parts.coef[k] for k in ks])  # (K, F, 7)
+    out: F64 = z[None, :, -1, :] + ridge_features(z)[None] @ coef  # BLAS, not einsum
+    return out
+
+
 @dataclass
 class PredictorModel:
     kind: Kind
@@ -142,6 +150,33 @@ class PredictorModel:
         obs = torch.as_tensor(self.obs(x, k), dtype=torch.float32)
         a: F64 = self.actor_for(k)(obs).numpy().astype(np.float64)
         out: F64 = self.action_to_pred(x, k, a)
+        return out
+
+    @torch.no_grad()
+    def predict_steps(self, x: npt.ArrayLike, ks: Sequence[int]) -> F64:
+        """`predict` at several horizons (K, N, 7); the improved form in one actor call
+        (the horizon is an input), features computed once."""
+        z = np.asarray(x, np.float64)
+        if self.kind != "ddpg" or self.residual is None:
+            return np.stack([self.predict(z, k) for k in ks])
+        parts = self.residual
+        f = ridge_features(z)
+        n = len(z)
+        coef = np.stack([parts.coef[k] for k in ks])  # (K, F, 7)
+        delta = f[None] @ coef  # (K, N, 7): the ridge's change
+        raw = np.concatenate(
+            [np.broadcast_to(f[None, :, :-1], (len(ks), n, f.shape[1] - 1)), delta], axis=2
+        )
+        std = (raw - parts.feat_mean) / parts.feat_std
+        hot = np.zeros((len(ks), n, len(self.horizons)))
+        for i, k in enumerate(ks):
+            hot[i, :, list(self.horizons).index(k)] = 1.0
+        obs = np.concatenate([std, hot], axis=2).reshape(len(ks) * n, -1)
+        a = self.actors[0](torch.as_tensor(obs, dtype=torch.float32)).numpy().astype(np.float64)
+        scale = np.stack([self.scale_for(k) for k in ks])[:, None, :]  # (K, 1, 7)
+        pred = z[None, :, -1, :] + delta + scale * a.reshape(len(ks), n, -1)
+        lo, hi = self.bounds
+        out: F64 = np.clip(pred, lo, hi)
         return out
 
     # -- files ------------------------------------------------------------------------

@@ -18,10 +18,11 @@ import numpy as np
 import numpy.typing as npt
 
 from services.predictor.baselines import ConstantVelocity, Hold, kalman_cv
-from services.predictor.model import PredictorModel, residual_base
+from services.predictor.model import PredictorModel, residual_base, residual_base_steps
 
 F64 = npt.NDArray[np.float64]
 PredictFn = Callable[[npt.NDArray[np.floating], int], F64]
+StepsFn = Callable[[npt.NDArray[np.floating], Sequence[int]], F64]
 # q/r of the served Kalman filter per joint (normalized units); the evaluation tunes its own
 # `kalman` on training people, the service has no training data, so one fixed moderate value.
 KALMAN_RATIO = 1e-2
@@ -30,14 +31,24 @@ BLEND = "blend"
 
 @dataclass(frozen=True)
 class CandidateBank:
-    """Named predictors of normalized windows (N, w, 7) → hands (N, 7), called together."""
+    """Named predictors of normalized windows (N, w, 7) → hands (N, 7), called together;
+    `steps` (optional, one per candidate) answers several horizons at once (K, N, 7)."""
 
     names: tuple[str, ...]
     fns: tuple[PredictFn, ...]
+    steps: tuple[StepsFn | None, ...] = ()
 
     def predict(self, x: npt.NDArray[np.floating], k: int) -> F64:
         """All candidates for a batch: (C, N, 7)."""
         return np.stack([f(x, k) for f in self.fns])
+
+    def predict_steps(self, x: npt.NDArray[np.floating], ks: Sequence[int]) -> F64:
+        """All candidates at every horizon of `ks` for a batch: (K, C, N, 7)."""
+        per: list[F64] = []
+        for i, f in enumerate(self.fns):
+            many = self.steps[i] if i < len(self.steps) else None
+            per.append(many(x, ks) if many is not None else np.stack([f(x, k) for k in ks]))
+        return np.stack(per, axis=1)
 
     def index(self, name: str) -> int:
         return self.names.index(name)
@@ -58,19 +69,47 @@ def _kalman(x: npt.NDArray[np.floating], k: int) -> F64:
     return out
 
 
+def _kalman_steps(x: npt.NDArray[np.floating], ks: Sequence[int]) -> F64:
+    coef = _kalman_steps_coef(*x.shape[1:], tuple(ks))  # (j, w, K)
+    z = np.transpose(np.asarray(x, np.float64), (2, 0, 1))  # (j, N, w)
+    out: F64 = np.transpose(z @ coef, (2, 1, 0))  # (K, N, j), BLAS rather than einsum
+    return out
+
+
+@functools.cache
+def _kalman_steps_coef(w: int, j: int, ks: tuple[int, ...]) -> F64:
+    coef: F64 = np.stack([_kalman_coef(w, j, k) for k in ks], axis=2).transpose(1, 0, 2)
+    return np.ascontiguousarray(coef)
+
+
+def _hold_steps(x: npt.NDArray[np.floating], ks: Sequence[int]) -> F64:
+    last = np.asarray(x[:, -1, :], np.float64)
+    return np.broadcast_to(last, (len(ks), *last.shape)).copy()
+
+
+def _cv_steps(x: npt.NDArray[np.floating], ks: Sequence[int]) -> F64:
+    last = np.asarray(x[:, -1, :], np.float64)
+    step = last - np.asarray(x[:, -2, :], np.float64)
+    out: F64 = last[None] + np.asarray(ks, np.float64)[:, None, None] * step[None]
+    return out
+
+
 def bank_for_model(model: PredictorModel | None) -> CandidateBank:
     """What the service serves from: the simple predictors, the model's ridge base (improved
-    form) and the model itself."""
+    form) and the model itself; each also at several horizons in one call."""
     names: list[str] = ["hold", "constant_velocity", "kalman"]
     fns: list[PredictFn] = [Hold().predict, ConstantVelocity().predict, _kalman]
+    steps: list[StepsFn | None] = [_hold_steps, _cv_steps, _kalman_steps]
     if model is not None:
         parts = model.residual
         if parts is not None:
             names.append("ridge")
             fns.append(lambda x, k: residual_base(x, k, parts))
+            steps.append(lambda x, ks: residual_base_steps(x, ks, parts))
         names.append("learned")
         fns.append(model.predict)
-    return CandidateBank(tuple(names), tuple(fns))
+        steps.append(model.predict_steps)
+    return CandidateBank(tuple(names), tuple(fns), tuple(steps))
 
 
 @dataclass
@@ -205,13 +244,33 @@ class Selector:
         per_glove = np.transpose(candidates, (1, 0, 2))  # (N, C, 7)
         for st, seq, c in zip(states, seqs, per_glove, strict=True):
             st.pending[seq + k] = c
+        return self._serve(states, per_glove)
+
+    def serve_steps(
+        self, gloves: Sequence[str], seqs: Sequence[int], ks: Sequence[int], candidates: F64
+    ) -> tuple[list[list[str]], F64]:
+        """`serve_batch` at every horizon of `ks` in one pass: candidates (K, C, N, 7) →
+        served names per horizon and hands (K, N, 7); each (glove, horizon) is its own state,
+        exactly as with one `serve_batch` per horizon."""
+        n = len(gloves)
+        states = [self._get(g, k) for k in ks for g in gloves]
+        rows = np.transpose(candidates, (0, 2, 1, 3)).reshape(
+            len(ks) * n, *candidates.shape[1:2], -1
+        )
+        for i, (st, c) in enumerate(zip(states, rows, strict=True)):
+            st.pending[seqs[i % n] + ks[i // n]] = c
+        names, hands = self._serve(states, rows)
+        return [names[i * n : (i + 1) * n] for i in range(len(ks))], hands.reshape(len(ks), n, -1)
+
+    def _serve(self, states: Sequence[_State], per_row: F64) -> tuple[list[str], F64]:
+        """The choice for each state from its candidates (M, C, 7): names and hands (M, 7)."""
         chosen = np.array([st.chosen for st in states])
-        hands: F64 = per_glove[np.arange(len(states)), chosen].copy()
+        hands: F64 = per_row[np.arange(len(states)), chosen].copy()
         names = [self.names[c] for c in chosen]
         if self.blend > 0:
             ready = np.array([st.seen >= self.warmup for st in states])
             if ready.any():
-                err = np.maximum(np.stack([st.err for st in states]), 1e-12)  # (N, C)
+                err = np.maximum(np.stack([st.err for st in states]), 1e-12)  # (M, C)
                 w = np.where(
                     err <= self.blend_within * err.min(axis=1, keepdims=True),
                     err ** (-self.blend),
@@ -220,7 +279,7 @@ class Selector:
                 w /= w.sum(axis=1, keepdims=True)
                 mixed = (w > 0).sum(axis=1) > 1
                 use = ready & mixed
-                hands[use] = np.einsum("nc,ncj->nj", w[use], per_glove[use])
+                hands[use] = np.einsum("nc,ncj->nj", w[use], per_row[use])
                 names = [BLEND if u else n for u, n in zip(use, names, strict=True)]
         return names, hands
 

@@ -12,13 +12,13 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from services.predictor import metrics as pm
-from services.predictor.engine import ModelBook, candidates_deg, to_message_range
+from services.predictor.engine import ModelBook, candidate_steps_deg, to_message_range
 from services.predictor.horizon import steps_for
 from services.predictor.model import PredictorModel
 from services.predictor.online import OnlineAdapter
@@ -29,11 +29,19 @@ from shared.logs import event
 from shared.mqtt import Bus
 from shared.partition import GlovePartition
 from shared.runner import make_bus
-from shared.schemas import GloveSample, HandAngles, Hop, LatencyEstimate, Prediction, now_ns
+from shared.schemas import (
+    JOINTS,
+    GloveSample,
+    Hop,
+    LatencyEstimate,
+    Prediction,
+    now_ns,
+)
 from shared.topics import GLOVE_PREDICTED, GLOVE_SAMPLE, PROBE_ESTIMATE
 
 log = logging.getLogger("greentwin.predictor")
 MAX_HOPS = 16
+STEP_NS = 20_000_000  # one glove sample: the model's horizons are counted in them
 
 
 @dataclass
@@ -175,13 +183,14 @@ class Predictor:
         out: list[tuple[str, Prediction]] = []
         for glove, item in batch.items():
             win = self.windows[glove]
-            if not win.full:
-                out.append((glove, self._prediction(item, 0, win.newest()[None, :], "hold")[0]))
+            if not win.full:  # hold-last, honest about it: horizon 0, no trajectory
+                out.append((glove, self._prediction(item, (), 0, np.zeros((0, 7)), "hold")))
                 continue
             model = self.book.for_user(item.sample.user)
             groups.setdefault(id(model), (model, []))[1].append(glove)
         for model, gloves in groups.values():
-            k = steps_for(self.horizon_ms, model.horizons)
+            ks = tuple(sorted(model.horizons))
+            k_head = steps_for(self.horizon_ms, ks)
             wins = np.stack([self.windows[g].array() for g in gloves])
             bank, sel = self.bank(model)
             norm = model.normalizer
@@ -193,34 +202,48 @@ class Predictor:
                     [q for _, q, _ in seen],
                     norm.transform(np.stack([a for _, _, a in seen])),
                 )
-            cands = norm.transform(candidates_deg(bank, norm, wins, k))  # (C, N, 7)
-            names, served = sel.serve_batch(gloves, [batch[g].sample.seq for g in gloves], k, cands)
-            hands = norm.inverse(served)
+            # every candidate at every horizon (K, C, N, 7), the selector's choice per step
+            cands = norm.transform(candidate_steps_deg(bank, norm, wins, ks))
+            seqs = [batch[g].sample.seq for g in gloves]
+            per_step, served = sel.serve_steps(gloves, seqs, ks, cands)  # (K, N, 7)
+            names = per_step[ks.index(k_head)]
+            hands = to_message_range(norm.inverse(served).reshape(-1, served.shape[-1]))
+            hands = hands.reshape(served.shape)
             pm.INFERENCE.labels(self.name).observe((time.perf_counter() - t0) / len(gloves))
             if self.online is not None and model is self.book.default:
-                self.online.predicted(gloves, [self.windows[g] for g in gloves], k)
-            for glove, hand, name in zip(gloves, hands, names, strict=True):
+                self.online.predicted(gloves, [self.windows[g] for g in gloves], k_head)
+            for n, (glove, name) in enumerate(zip(gloves, names, strict=True)):
                 label = model.name if name == "learned" else name
-                out.append((glove, self._prediction(batch[glove], k, hand[None, :], label)[0]))
+                out.append((glove, self._prediction(batch[glove], ks, k_head, hands[:, n], label)))
         return out
 
-    def _prediction(self, item: _Pending, k: int, hand: np.ndarray, name: str) -> list[Prediction]:
+    def _prediction(
+        self, item: _Pending, ks: Sequence[int], k_head: int, hands: np.ndarray, name: str
+    ) -> Prediction:
+        """The trajectory (a hand per step of `ks`, degrees in the message's range) with the
+        step `k_head` as its headline; no steps: hold-last, horizon 0."""
         s = item.sample
-        horizon_ms = 20.0 * k
+        # One validation of plain values (a NaN or an angle out of range is refused here):
+        # 2-3x cheaper than building the nested models one by one.
+        points = tuple(
+            {"t_target_ns": s.t_sense_ns + k * STEP_NS, "hand": dict(zip(JOINTS, h, strict=True))}
+            for k, h in zip(ks, hands.tolist(), strict=True)
+        )
+        head = next((p for k, p in zip(ks, points, strict=True) if k == k_head), None)
         hop = Hop(service="predictor", rx_ns=item.rx_ns, tx_ns=now_ns())
-        hops = (*s.hops, hop)[-MAX_HOPS:]
-        return [
-            Prediction(
-                glove=s.glove,
-                seq=s.seq,
-                t_sense_ns=s.t_sense_ns,
-                horizon_ms=horizon_ms,
-                t_target_ns=s.t_sense_ns + int(horizon_ms * 1e6),
-                hand=HandAngles.from_array(to_message_range(hand)[0]),
-                predictor=name,
-                hops=hops,
-            )
-        ]
+        return Prediction.model_validate(
+            {
+                "glove": s.glove,
+                "seq": s.seq,
+                "t_sense_ns": s.t_sense_ns,
+                "horizon_ms": 20.0 * k_head if head is not None else 0.0,
+                "t_target_ns": head["t_target_ns"] if head is not None else s.t_sense_ns,
+                "hand": head["hand"] if head is not None else s.hand,
+                "points": points,
+                "predictor": name,
+                "hops": (*s.hops, hop)[-MAX_HOPS:],
+            }
+        )
 
     async def flush(self) -> None:
         """Predict and publish everything pending."""

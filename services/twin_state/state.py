@@ -30,6 +30,7 @@ from shared.schemas import (
     TwinState,
     now_ns,
 )
+from shared.trajectory import Sampled, sample_at
 
 
 @dataclass
@@ -127,8 +128,9 @@ class TwinModel:
         hand = self._hand(p.glove)
         if hand is None:
             return False
-        if hand.predicted is not None and p.t_target_ns <= hand.predicted.t_target_ns:
-            return False
+        held = hand.predicted
+        if held is not None and (p.t_sense_ns, p.seq) <= (held.t_sense_ns, held.seq):
+            return False  # made from the same or an older sample than the one held
         hand.predicted = p
         self._count_shown(hand)
         self._bump()
@@ -193,15 +195,26 @@ class TwinModel:
         )
 
     # -- the best estimate of the hand now ---------------------------------------------
-    def shown(self, hand: _Hand, t_ns: int | None = None) -> str:
-        """The prediction when it is newer than the last real sample (the network is behind)
-        and not stale; else the real sample."""
+    def sampled(self, hand: _Hand, t_ns: int | None = None) -> Sampled | None:
+        """The hand at `t_ns` (default: now): the newest real sample and the prediction's
+        trajectory sampled there (`shared/trajectory.py`); None when that instant lies more
+        than `prediction_stale_ns` past what is known (the real sample is shown then)."""
         t = t_ns if t_ns is not None else now_ns()
-        p, r = hand.predicted, hand.real
-        newer = p is not None and (r is None or p.t_target_ns > r.t_sense_ns)
-        if newer and p is not None and t - p.t_target_ns <= self.prediction_stale_ns:
+        return sample_at(
+            t,
+            hand.real,
+            hand.predicted,
+            max_before_ns=self.prediction_stale_ns,
+            max_after_ns=self.prediction_stale_ns,
+        )
+
+    def shown(self, hand: _Hand, t_ns: int | None = None) -> str:
+        """ "predicted" when the hand at `t_ns` comes from the trajectory (the instant is past
+        the last real sample and a prediction covers it, not stale); else "real"."""
+        got = self.sampled(hand, t_ns)
+        if got is not None and got.predicted:
             return "predicted"
-        return "real" if r is not None else "none"
+        return "real" if hand.real is not None else "none"
 
     def _count_shown(self, hand: _Hand) -> None:
         """Keep the charted horizon (and effective latency) in step with the predictions."""
@@ -231,13 +244,22 @@ class TwinModel:
         )
 
     def _hand_view(self, h: _Hand, t: int) -> HandView:
-        shown = self.shown(h, t)
-        key = (h.real, h.predicted, shown, h.correction_deg)
+        """The hand as shown at the publish instant `t`: the trajectory sampled there."""
+        got = self.sampled(h, t)
+        if got is not None and got.predicted:
+            shown, hand = "predicted", got.hand
+        elif h.real is not None:
+            shown, hand = "real", (got.hand if got is not None else h.real.hand)
+        else:
+            shown, hand = "none", None
+        key = (h.real, h.predicted, h.correction_deg)
         if h.view is None or h.view_key != key:
-            h.view, h.view_key = self._build_view(h, shown), key
-        return h.view
+            h.view, h.view_key = self._build_view(h), key
+        return h.view.model_copy(
+            update={"shown": shown, "shown_hand": hand, "shown_for_ns": t if hand else None}
+        )
 
-    def _build_view(self, h: _Hand, shown: str) -> HandView:
+    def _build_view(self, h: _Hand) -> HandView:
         real: HandAngles | None = h.real.hand if h.real else None
         pred: HandAngles | None = h.predicted.hand if h.predicted else None
         return HandView(
@@ -248,7 +270,7 @@ class TwinModel:
             predicted=pred,
             predicted_horizon_ms=h.predicted.horizon_ms if h.predicted else None,
             predicted_t_target_ns=h.predicted.t_target_ns if h.predicted else None,
-            shown=shown,  # type: ignore[arg-type]
+            trajectory=h.predicted.points if h.predicted else (),
             correction_deg=None if h.correction_deg is None else round(h.correction_deg, 4),
             real_pose=hand_pose(real) if real else None,
             predicted_pose=hand_pose(pred) if pred else None,

@@ -12,7 +12,14 @@ from shared.schemas.arm import (
     EStop,
 )
 from shared.schemas.greenhouse import GreenhouseAlert, GreenhouseCommand, GreenhouseTelemetry
-from shared.schemas.hand import FINGERS, JOINTS, GloveSample, HandAngles, Prediction
+from shared.schemas.hand import (
+    FINGERS,
+    JOINTS,
+    GloveSample,
+    HandAngles,
+    Prediction,
+    TrajectoryPoint,
+)
 from shared.schemas.probe import LatencyEstimate, ProbeEcho, ProbePing
 from shared.schemas.status import GloveOnline, ServiceStatus
 from shared.schemas.twin import (
@@ -57,6 +64,7 @@ __all__ = [
     "ProbeEcho",
     "ProbePing",
     "ServiceStatus",
+    "TrajectoryPoint",
     "TwinMode",
     "TwinState",
     "now_ns",

@@ -51,6 +51,21 @@ class ArmCommand(Message):
     expires_ns: TimestampNs
     source: Literal["glove", "twin", "watchdog", "safe_pose"]
     hops: Hops = ()
+    t_reach_ns: TimestampNs | None = Field(
+        default=None,
+        description="when the arm is expected to reach `joints`: t_ns + the actuation latency "
+        "(serial + servo)",
+    )
+    aim: ArmJoints | None = Field(
+        default=None,
+        description="glove commands: the mapping of the hand used (the predicted trajectory "
+        "sampled at t_reach_ns, else the newest sample), before smoothing and the safety limits",
+    )
+    aim_raw: ArmJoints | None = Field(
+        default=None,
+        description="glove commands: the mapping of the newest real sample, before smoothing "
+        "and the safety limits",
+    )
 
 
 class ArmReply(Message):

@@ -1,12 +1,12 @@
-"""Glove samples and predictions: the seven hand angles of the paper (section 4.4)."""
+"""Glove samples and predicted trajectories: the seven hand angles of the paper (section 4.4)."""
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Literal, Self
 
 import numpy as np
 import numpy.typing as npt
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from shared.schemas._base import SCHEMA_VERSION, Hops, Ident, Message, Seq, TimestampNs
 
@@ -56,15 +56,58 @@ class GloveSample(Message):
     hops: Hops = ()
 
 
-class Prediction(Message):
-    """The predictor's estimate of the hand at t_target_ns, made from samples up to `seq`."""
+PREDICTION_VERSION: Literal[2] = 2
+MAX_TRAJECTORY_POINTS = 100  # 2 s at one point per 20 ms sample, the horizon's upper bound
 
-    v: Literal[1] = SCHEMA_VERSION
-    glove: Ident
-    seq: Seq = Field(description="seq of the newest sample the prediction used")
-    t_sense_ns: TimestampNs = Field(description="t_sense_ns of that sample")
-    horizon_ms: Annotated[float, Field(ge=0.0, le=2000.0)]
-    t_target_ns: TimestampNs = Field(description="the moment the prediction is for")
+
+class TrajectoryPoint(Message):
+    """One instant of a predicted trajectory: the hand expected at `t_target_ns`."""
+
+    t_target_ns: TimestampNs = Field(description="the instant this hand is predicted for")
     hand: HandAngles
+
+
+class Prediction(Message):
+    """The predictor's trajectory of the hand after the sample `seq` (v2).
+
+    `points` holds the predicted hand at every horizon the model serves, in time order, up
+    to its longest; each consumer samples it at its own instant (`shared/trajectory.py`),
+    with the newest real sample as the trajectory's start. `horizon_ms`, `t_target_ns` and
+    `hand` are the headline point (the horizon from the latency probe): one of the points,
+    or, before the predictor has a full window, the newest sample itself with horizon 0 and
+    no points. v1 (one hand at one instant) is refused: docs/decisions.md.
+    """
+
+    v: Literal[2] = PREDICTION_VERSION
+    glove: Ident
+    seq: Seq = Field(description="seq of the newest sample the prediction used (its base)")
+    t_sense_ns: TimestampNs = Field(description="t_sense_ns of that sample")
+    horizon_ms: Annotated[float, Field(ge=0.0, le=2000.0)] = Field(
+        description="the headline horizon (from the latency probe)"
+    )
+    t_target_ns: TimestampNs = Field(description="the headline point's instant")
+    hand: HandAngles = Field(description="the headline point's hand")
+    points: Annotated[tuple[TrajectoryPoint, ...], Field(max_length=MAX_TRAJECTORY_POINTS)] = Field(
+        default=(),
+        description="the trajectory: strictly later instants, all after t_sense_ns",
+    )
     predictor: Annotated[str, Field(min_length=1, max_length=64)]
     hops: Hops = ()
+
+    @model_validator(mode="after")
+    def _trajectory(self) -> Self:
+        t = self.t_sense_ns
+        for p in self.points:
+            if p.t_target_ns <= t:
+                raise ValueError("points must be in strictly increasing time after t_sense_ns")
+            t = p.t_target_ns
+        if not self.points:
+            if self.horizon_ms != 0.0 or self.t_target_ns != self.t_sense_ns:
+                raise ValueError(
+                    "without points a prediction is hold-last: horizon 0 at t_sense_ns"
+                )
+        elif not any(
+            p.t_target_ns == self.t_target_ns and p.hand == self.hand for p in self.points
+        ):
+            raise ValueError("the headline (t_target_ns, hand) must be one of the points")
+        return self

@@ -8,7 +8,7 @@ from pydantic import Field
 
 from shared.schemas._base import SCHEMA_VERSION, Ident, Message, Seq, TimestampNs
 from shared.schemas.arm import Actor, ArmCollision, ArmJoints
-from shared.schemas.hand import HandAngles
+from shared.schemas.hand import MAX_TRAJECTORY_POINTS, HandAngles, TrajectoryPoint
 
 Mode = Literal["Real2Digital", "Digital2Real", "Digital2Digital"]
 MODES: tuple[Mode, ...] = ("Real2Digital", "Digital2Real", "Digital2Digital")
@@ -41,14 +41,37 @@ class HandPose(Message):
 
 
 class HandView(Message):
-    """The hand as the twin shows it: the last real sample, the latest prediction, and which."""
+    """The hand as the twin shows it: the last real sample, the latest prediction, and the
+    hand at the state's instant (the trajectory sampled there, `shared/trajectory.py`)."""
 
     glove: Ident
-    real: HandAngles | None = None
+    real: HandAngles | None = Field(default=None, description="the newest real sample's hand")
     real_seq: Seq | None = None
-    predicted: HandAngles | None = None
+    predicted: HandAngles | None = Field(
+        default=None, description="the prediction's headline hand (at predicted_t_target_ns)"
+    )
     predicted_horizon_ms: float | None = Field(default=None, ge=0.0, le=2000.0)
-    shown: Literal["real", "predicted", "none"] = "none"
+    shown: Literal["real", "predicted", "none"] = Field(
+        default="none",
+        description="whether shown_hand came from the predicted trajectory or the real sample",
+    )
+    shown_hand: HandAngles | None = Field(
+        default=None,
+        description="the seven angles this state shows: the newest real sample and the "
+        "prediction's trajectory sampled at shown_for_ns",
+    )
+    shown_for_ns: TimestampNs | None = Field(
+        default=None,
+        description="the instant shown_hand represents, on the host clock as t_sense_ns: the "
+        "state's publish instant (TwinState.t_ns)",
+    )
+    trajectory: Annotated[tuple[TrajectoryPoint, ...], Field(max_length=MAX_TRAJECTORY_POINTS)] = (
+        Field(
+            default=(),
+            description="the prediction's points (t_target_ns, hand), for a page to sample at "
+            "its own frame time",
+        )
+    )
     real_t_sense_ns: TimestampNs | None = Field(default=None, description="of the real sample")
     predicted_t_target_ns: TimestampNs | None = None
     real_pose: HandPose | None = None

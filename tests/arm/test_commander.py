@@ -10,16 +10,21 @@ import pytest
 from services.arm_commander.commander import Commander
 from services.arm_commander.config import DEFAULT
 from services.arm_commander.drivers import DriverKind
+from services.arm_commander.mapping import hand_to_joints
 from shared.schemas import (
     ARM_JOINTS,
+    FINGERS,
     ArmCommand,
     ArmJoints,
     ArmTarget,
     EStop,
     GloveSample,
     HandAngles,
+    Prediction,
+    TrajectoryPoint,
     now_ns,
 )
+from shared.trajectory import sample_at
 
 
 class Clock:
@@ -204,3 +209,116 @@ async def test_a_command_the_driver_did_not_take_is_not_counted_as_desired() -> 
     c.undo_last_command()  # e.g. the serial port was gone: the arm did not move
     assert c.motions["hw"] == before
     assert c.state().desired is not None and c.state().desired.base == before.pos[0]
+
+
+# -- predicted trajectories ------------------------------------------------------------------
+MS = 1_000_000
+
+
+def moving_sample(seq: int, glove: str = "g1", ago_ms: float = 5.0) -> GloveSample:
+    return GloveSample(
+        glove=glove,
+        seq=seq,
+        t_sense_ns=now_ns() - int(ago_ms * MS),
+        hand=HAND.model_copy(update={"thumb": 5.0, "index": 5.0}),
+        source="replay",
+    )
+
+
+def trajectory_of(s: GloveSample, glove: str | None = None, seq: int | None = None) -> Prediction:
+    """The fingers closing fast: +8° per 20 ms step, 5 steps."""
+    pts = tuple(
+        TrajectoryPoint(
+            t_target_ns=s.t_sense_ns + 20 * MS * k,
+            hand=s.hand.model_copy(
+                update={f: min(45.0, getattr(s.hand, f) + 8.0 * k) for f in FINGERS}
+            ),
+        )
+        for k in range(1, 6)
+    )
+    return Prediction(
+        glove=glove or s.glove,
+        seq=s.seq if seq is None else seq,
+        t_sense_ns=s.t_sense_ns,
+        horizon_ms=20.0,
+        t_target_ns=pts[0].t_target_ns,
+        hand=pts[0].hand,
+        points=pts,
+        predictor="blend",
+    )
+
+
+def mapped(hand: HandAngles) -> ArmJoints:
+    return ArmJoints(**dict(zip(ARM_JOINTS, hand_to_joints(hand, DEFAULT), strict=True)))
+
+
+async def test_a_glove_command_aims_at_the_trajectory_at_command_time_plus_latency() -> None:
+    c, _hw, _clock = make()
+    assert c.actuation_latency_s() == pytest.approx(0.002 + 0.015)  # serial + servo model
+    s = moving_sample(1)
+    assert c.on_sample(s, now_ns())
+    p = trajectory_of(s)
+    assert c.on_prediction(p)
+    cmd = c.next_command()
+    assert cmd is not None and cmd.source == "glove"
+    assert cmd.t_reach_ns == cmd.t_ns + 17 * MS
+    want = sample_at(cmd.t_reach_ns, s, p)  # the one sampler, at command time + latency
+    assert want is not None and want.predicted
+    assert cmd.aim == mapped(want.hand)
+    assert cmd.aim_raw == mapped(s.hand)
+    assert cmd.aim is not None and cmd.aim.elbow > cmd.aim_raw.elbow  # the fingers close ahead
+    # the limits still apply to what is sent: never beyond the step limit of one command
+    assert all(
+        abs(a - b) <= DEFAULT.limits(j).max_step_deg + 1e-9
+        for j, a, b in zip(ARM_JOINTS, cmd.joints.as_tuple(), c.config.safe_pose(), strict=True)
+    )
+
+
+async def test_without_a_fresh_prediction_of_the_followed_glove_it_aims_at_the_sample() -> None:
+    c, _hw, _clock = make()
+    s = moving_sample(1)
+    c.on_sample(s, now_ns())
+    assert not c.on_prediction(trajectory_of(s, glove="g2"))  # another glove's
+    assert not c.on_prediction(trajectory_of(s, seq=99))  # a base sample never seen
+    old = moving_sample(0, ago_ms=150.0)
+    assert not c.on_prediction(trajectory_of(old))  # past the age limit
+    cmd = c.next_command()
+    assert cmd is not None and cmd.aim == cmd.aim_raw == mapped(s.hand)
+
+    # A fresh one is used, until its base sample ages past the limit.
+    short, _hw2, _clock2 = make()
+    short.max_age_s = 0.03
+    s = moving_sample(1, ago_ms=1.0)
+    short.on_sample(s, now_ns())
+    assert short.on_prediction(trajectory_of(s))
+    first = short.next_command()
+    assert first is not None and first.aim != first.aim_raw
+    await asyncio.sleep(0.04)  # the base sample is now > 30 ms old: the prediction is stale
+    later = short.next_command()
+    assert later is not None and later.aim == later.aim_raw == mapped(s.hand)
+
+    # A sample of another glove (any glove followed): the held prediction is not its.
+    s2 = moving_sample(2, glove="g2")
+    c2, _hw3, _clock3 = make()
+    c2.on_sample(s, now_ns())
+    assert c2.on_prediction(trajectory_of(s))
+    c2.on_sample(s2, now_ns())
+    cmd = c2.next_command()
+    assert cmd is not None and cmd.aim == cmd.aim_raw == mapped(s2.hand)
+
+
+async def test_predictions_never_feed_the_watchdog_nor_move_an_arm_out_of_real2digital() -> None:
+    c, _hw, clock = make()
+    s = moving_sample(1)
+    c.on_sample(s, now_ns())
+    for _ in range(10):  # 200 ms of predictions (fake clock), no new real sample
+        clock.t += 0.02
+        c.on_prediction(trajectory_of(s))
+        c.next_command()
+    assert c.status()[0] == "halted"
+    cmd = c.next_command()
+    assert cmd is not None and cmd.source == "watchdog" and cmd.aim is None
+    assert cmd.t_reach_ns == cmd.t_ns + 17 * MS
+
+    d2r, _hw, _clock = make("Digital2Real")
+    assert not d2r.on_prediction(trajectory_of(s))

@@ -120,4 +120,6 @@ async def test_the_service_publishes_what_served_scores(tiny_model_path: Path) -
     expect = np.concatenate(offline)
     from services.predictor.engine import to_message_range
 
-    assert np.allclose(np.stack(live), to_message_range(expect), atol=1e-6)
+    # The service computes every horizon in one float32 actor call, a batch of another shape
+    # than the replay's: the learned candidate may differ in the sixth decimal of a degree.
+    assert np.allclose(np.stack(live), to_message_range(expect), atol=1e-4)

@@ -106,10 +106,17 @@ async def test_predictions_carry_horizon_target_hops_and_follow_the_probe(
         await inbox.wait(25)
         first, last = inbox.items[0], inbox.items[-1]
         assert first.predictor == "hold" and first.horizon_ms == 0.0  # window not full yet
+        assert first.points == () and first.t_target_ns == first.t_sense_ns
         # a full window: whatever the selector serves (the model's name for the model itself)
         assert last.predictor in SERVED and last.seq == 24 and last.horizon_ms == 20.0
         assert last.horizon_ms == 20.0  # default until the probe speaks
         assert last.t_target_ns == last.t_sense_ns + 20_000_000
+        # the trajectory: a point at every horizon the model serves, up to its longest
+        steps = sorted(p.book.default.horizons)
+        assert [q.t_target_ns - last.t_sense_ns for q in last.points] == [
+            20_000_000 * k for k in steps
+        ]
+        assert last.points[0].hand == last.hand  # the headline is one of them
         assert [h.service for h in last.hops] == ["glove_ingest", "predictor"]
         assert last.hops[1].tx_ns >= last.hops[1].rx_ns
         est = LatencyEstimate(
@@ -125,12 +132,9 @@ async def test_predictions_carry_horizon_target_hops_and_follow_the_probe(
         newest = inbox.items[-1]
         assert newest.horizon_ms == 80.0  # 70.7 ms → 4 whole samples
         assert newest.t_target_ns == newest.t_sense_ns + 80_000_000
-        # a horizon with no scored prediction yet serves the simple thing: the newest sample
-        from services.predictor.engine import to_message_range
-
-        win = p.windows["g1"].array()
-        assert newest.predictor == "hold"
-        assert np.allclose(newest.hand.as_array(), to_message_range(win[-1:])[0], atol=1e-6)
+        # the headline moved to 80 ms; the trajectory is the same set of steps
+        head = next(q for q in newest.points if q.t_target_ns == newest.t_target_ns)
+        assert head.hand == newest.hand and len(newest.points) == len(steps)
     finally:
         await stop(task)
 

@@ -19,7 +19,14 @@ from services.latency_probe.service import Probe, run
 from services.latency_probe.settings import ProbeSettings
 from services.stack.broker import MosquittoBroker
 from shared.mqtt import Bus, hold
-from shared.schemas import GloveSample, HandAngles, Hop, LatencyEstimate, Prediction
+from shared.schemas import (
+    GloveSample,
+    HandAngles,
+    Hop,
+    LatencyEstimate,
+    Prediction,
+    TrajectoryPoint,
+)
 from shared.settings import BusSettings
 from shared.topics import GLOVE_PREDICTED, GLOVE_SAMPLE, PROBE_ESTIMATE
 from tests.conftest import bus_settings
@@ -203,6 +210,7 @@ async def test_predictions_give_effective_latency_and_alignment(harness: Harness
             horizon_ms=60.0,
             t_target_ns=now + 60_000_000,
             hand=hand_at(t_s + 0.06),
+            points=(TrajectoryPoint(t_target_ns=now + 60_000_000, hand=hand_at(t_s + 0.06)),),
             predictor="oracle",
             hops=(hop, ph),
         )

@@ -11,7 +11,15 @@ from services.twin_state.auth import TokenBook, bearer
 from services.twin_state.kinematics import FINGER_SEGMENTS, finger_points, hand_pose, palm_rotation
 from services.twin_state.state import TwinModel
 from shared.handmath import rotation_matrix
-from shared.schemas import ArmJoints, ArmState, GloveSample, HandAngles, Prediction, TwinMode
+from shared.schemas import (
+    ArmJoints,
+    ArmState,
+    GloveSample,
+    HandAngles,
+    Prediction,
+    TrajectoryPoint,
+    TwinMode,
+)
 
 FLAT = HandAngles(thumb=0, index=0, middle=0, ring=0, little=0, palm_x=0, palm_y=0)
 
@@ -26,15 +34,37 @@ def sample(seq: int, t: int, thumb: float = 10.0) -> GloveSample:
     )
 
 
-def prediction(t_target: int, horizon: float = 20.0) -> Prediction:
+def prediction(t_target: int, horizon: float = 20.0, seq: int = 1) -> Prediction:
     return Prediction(
         glove="g1",
-        seq=1,
+        seq=seq,
         t_sense_ns=t_target - int(horizon * 1e6),
         horizon_ms=horizon,
         t_target_ns=t_target,
         hand=FLAT,
+        points=(TrajectoryPoint(t_target_ns=t_target, hand=FLAT),),
         predictor="hold",
+    )
+
+
+def trajectory(base: GloveSample, thumbs: list[float]) -> Prediction:
+    """Points every 20 ms after `base`, the thumb at each; the headline is the first."""
+    pts = tuple(
+        TrajectoryPoint(
+            t_target_ns=base.t_sense_ns + 20_000_000 * (i + 1),
+            hand=FLAT.model_copy(update={"thumb": th}),
+        )
+        for i, th in enumerate(thumbs)
+    )
+    return Prediction(
+        glove=base.glove,
+        seq=base.seq,
+        t_sense_ns=base.t_sense_ns,
+        horizon_ms=20.0,
+        t_target_ns=pts[0].t_target_ns,
+        hand=pts[0].hand,
+        points=pts,
+        predictor="blend",
     )
 
 
@@ -194,10 +224,37 @@ def test_past_its_limit_of_gloves_the_twin_refuses_new_ones_and_goes_on() -> Non
 def test_an_unchanged_hand_reuses_its_view() -> None:
     m = TwinModel()
     m.on_sample(sample(1, 1_000))
-    first = m.snapshot().hands[0]
-    assert m.snapshot().hands[0] is first  # nothing changed: not rebuilt
+    m.snapshot()
+    base = m.hands["g1"].view
+    m.snapshot()
+    assert m.hands["g1"].view is base  # nothing changed: poses not computed again
     m.on_sample(sample(2, 2_000, thumb=20.0))
     assert m.snapshot().hands[0].real == FLAT.model_copy(update={"thumb": 20.0})
+
+
+def test_the_state_shows_the_trajectory_sampled_at_its_publish_instant(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    m = TwinModel(prediction_stale_ns=200_000_000)
+    t0 = 50_000_000_000
+    real = sample(7, t0, thumb=10.0)
+    m.on_sample(real)
+    m.on_prediction(trajectory(real, [20.0, 30.0, 40.0]))  # 20, 40, 60 ms after the sample
+    for dt_ms, thumb in ((0, 10.0), (5, 12.5), (30, 25.0), (60, 40.0), (150, 40.0)):
+        monkeypatch.setattr("services.twin_state.state.now_ns", lambda d=dt_ms: t0 + d * 1_000_000)
+        snap = m.snapshot()
+        hv = snap.hands[0]
+        assert hv.shown_for_ns == snap.t_ns == t0 + dt_ms * 1_000_000
+        assert hv.shown_hand is not None and hv.shown_hand.thumb == pytest.approx(thumb)
+        assert hv.shown == ("predicted" if dt_ms > 0 else "real")
+        assert hv.real == real.hand  # the raw sample beside it, unchanged
+        assert [p.t_target_ns for p in hv.trajectory] == [t0 + d * 1_000_000 for d in (20, 40, 60)]
+    # past the trajectory by more than the stale limit: the newest real sample again
+    monkeypatch.setattr("services.twin_state.state.now_ns", lambda: t0 + 400_000_000)
+    hv = m.snapshot().hands[0]
+    assert hv.shown == "real" and hv.shown_hand == real.hand
+    # a prediction made from an older sample than the one held is not taken
+    assert not m.on_prediction(trajectory(sample(6, t0 - 20_000_000), [1.0]))
 
 
 def test_the_commanders_last_will_marks_every_arm() -> None:

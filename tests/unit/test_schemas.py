@@ -21,6 +21,7 @@ from shared.schemas import (
     Prediction,
     ProbeEcho,
     ServiceStatus,
+    TrajectoryPoint,
     TwinMode,
 )
 
@@ -57,18 +58,49 @@ def test_glove_sample_round_trips_through_json(s: GloveSample) -> None:
     assert GloveSample.from_json(s.to_json()) == s
 
 
-@given(hands, st.floats(0, 2000, allow_nan=False), ns)
-def test_prediction_round_trips(hand: HandAngles, horizon: float, t: int) -> None:
+@given(st.lists(hands, min_size=1, max_size=8), st.integers(0, 2**62), st.data())
+def test_prediction_round_trips(traj: list[HandAngles], t: int, data: st.DataObject) -> None:
+    points = tuple(
+        TrajectoryPoint(t_target_ns=t + 20_000_000 * (i + 1), hand=h) for i, h in enumerate(traj)
+    )
+    head = data.draw(st.sampled_from(points))
     p = Prediction(
         glove="g",
         seq=1,
         t_sense_ns=t,
-        horizon_ms=horizon,
-        t_target_ns=t,
-        hand=hand,
-        predictor="hold",
+        horizon_ms=(head.t_target_ns - t) / 1e6,
+        t_target_ns=head.t_target_ns,
+        hand=head.hand,
+        points=points,
+        predictor="blend",
     )
+    assert p.v == 2
     assert Prediction.from_json(p.to_json()) == p
+
+
+def test_a_prediction_is_v2_with_a_consistent_trajectory() -> None:
+    hand = HandAngles(thumb=1, index=2, middle=3, ring=4, little=5, palm_x=6, palm_y=7)
+    pt = [TrajectoryPoint(t_target_ns=100 + 20 * i, hand=hand) for i in range(1, 4)]
+    ok = {"glove": "g", "seq": 1, "t_sense_ns": 100, "predictor": "x", "hand": hand}
+    Prediction(**ok, horizon_ms=0.0, t_target_ns=100)  # hold-last: no points, horizon 0
+    Prediction(**ok, horizon_ms=40.0, t_target_ns=140, points=tuple(pt))
+    bad: list[dict[str, object]] = [
+        {"horizon_ms": 20.0, "t_target_ns": 120},  # a horizon without a trajectory
+        {"horizon_ms": 20.0, "t_target_ns": 130, "points": tuple(pt)},  # headline not a point
+        {"horizon_ms": 20.0, "t_target_ns": 120, "points": (pt[1], pt[0])},  # out of order
+        {
+            "horizon_ms": 0.0,
+            "t_target_ns": 100,
+            "points": (pt[0].model_copy(update={"t_target_ns": 90}),),
+        },
+        {"horizon_ms": 0.0, "t_target_ns": 100, "v": 1},  # v1 (one hand, one instant) is refused
+    ]
+    for extra in bad:
+        with pytest.raises(ValidationError):
+            Prediction(**ok, **extra)  # type: ignore[arg-type]
+    many = tuple(TrajectoryPoint(t_target_ns=101 + i, hand=hand) for i in range(101))
+    with pytest.raises(ValidationError, match="at most 100"):
+        Prediction(**ok, horizon_ms=0.0, t_target_ns=201, points=many)
 
 
 def good_sample_dict() -> dict[str, object]:
