@@ -65,7 +65,9 @@ class HubClient:
         self._timeout = send_timeout_s
         self._limit = RateLimit(rate_hz)
         self._pending: tuple[int, str] | None = None
-        self._control: deque[str] = deque(maxlen=16)  # answers to the client's own requests
+        # answers to the client's own requests; a callable is rendered as it is sent (a clock
+        # echo stamps its send time there)
+        self._control: deque[str | Callable[[], str]] = deque(maxlen=16)
         self._ready = asyncio.Event()
         self.sent = 0
         self.coalesced = 0
@@ -75,7 +77,7 @@ class HubClient:
     def pending(self) -> int:
         return 0 if self._pending is None else 1
 
-    def offer_control(self, data: str) -> None:
+    def offer_control(self, data: str | Callable[[], str]) -> None:
         """An answer meant for this client only; sent before any state, not rate-limited."""
         self._control.append(data)
         self._ready.set()
@@ -92,7 +94,8 @@ class HubClient:
         while True:
             await self._ready.wait()
             if self._control:
-                await self._send_one(self._control.popleft())
+                answer = self._control.popleft()
+                await self._send_one(answer() if callable(answer) else answer)
                 if not self._control and self._pending is None:
                     self._ready.clear()
                 continue

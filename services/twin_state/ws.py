@@ -4,6 +4,13 @@ Client messages (JSON objects, by `type`):
 
     {"type": "render", "frame_ms": [...], "scene_ms": [...], "webgl": true}
     {"type": "arm_target", "id": "c1", "joints": {...}, "arm"?: "...", "ttl_ms"?: 500}
+    {"type": "clock", "id": "k1", "t0": 1765800000123.4}
+
+A clock ping (the page's send time t0, ms since the epoch on its clock) is echoed at once,
+ahead of any state, with the twin's receive and send times (t1, t2, ms on the twin's clock):
+`{"type": "clock", "id": "k1", "t0": …, "t1": …, "t2": …}`, from which the page estimates its
+clock offset to the twin NTP-style. At most `CLOCK_RATE_HZ` a second per client (burst
+`CLOCK_BURST`); more are answered 429.
 
 An arm target is answered on the same socket, ahead of any state:
 `{"type": "arm_reply", "id": "c1", "status": 200, "outcome": "accepted", "reply": {...}}`, or
@@ -16,7 +23,9 @@ import asyncio
 import contextlib
 import json
 import logging
+import time
 from collections import deque
+from collections.abc import Callable
 from typing import Annotated, Any
 
 from fastapi import WebSocket
@@ -32,6 +41,8 @@ from shared.schemas import ArmJoints
 
 log = logging.getLogger("greentwin.twin.ws")
 MAX_INFLIGHT = 4  # arm targets one client may have waiting for the arm commander
+CLOCK_RATE_HZ = 10.0  # clock pings a client may send, on average
+CLOCK_BURST = 16.0
 
 
 class _In(BaseModel):
@@ -93,6 +104,42 @@ def _pct(xs: deque[float], q: float) -> float | None:
     return round(s[min(len(s) - 1, int(len(s) * q / 100))], 4)
 
 
+class ClockPing(_In):
+    """The page's clock ping: its id and send time (ms since the epoch, the page's clock)."""
+
+    type: Annotated[str, Field(pattern="^clock$")]
+    id: Annotated[str, Field(max_length=64)] = ""
+    t0: Annotated[float, Field(ge=0.0, le=1e14)]
+
+
+class Bucket:
+    """A token bucket that refuses rather than waits (`take` is False when empty)."""
+
+    def __init__(self, rate_hz: float, burst: float) -> None:
+        self.rate, self.burst = rate_hz, burst
+        self.tokens, self.t = burst, time.monotonic()
+
+    def take(self) -> bool:
+        now = time.monotonic()
+        self.tokens = min(self.burst, self.tokens + (now - self.t) * self.rate)
+        self.t = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        return True
+
+
+def clock_echo(ping: ClockPing, t1_ms: float) -> Callable[[], str]:
+    """The echo, rendered as it is sent: t2 is the send time, as close to the wire as the
+    hub gets (a late t2 would read as a slower way back)."""
+
+    def render() -> str:
+        t2 = time.time_ns() / 1e6
+        return json.dumps({"type": "clock", "id": ping.id, "t0": ping.t0, "t1": t1_ms, "t2": t2})
+
+    return render
+
+
 class WsArmTarget(_In):
     type: Annotated[str, Field(pattern="^arm_target$")]
     id: Annotated[str, Field(max_length=64)] = ""
@@ -145,6 +192,7 @@ async def serve_ws(websocket: WebSocket, book: TokenBook, token: str | None) -> 
     client = svc.hub.add(websocket.send_text)
     reason = "closed"
     inflight: set[asyncio.Task[None]] = set()
+    clock_bucket = Bucket(CLOCK_RATE_HZ, CLOCK_BURST)
 
     def bad(detail: str) -> None:
         metrics.WS_BAD_MESSAGES.inc()
@@ -156,6 +204,7 @@ async def serve_ws(websocket: WebSocket, book: TokenBook, token: str | None) -> 
     async def receive() -> None:
         while True:
             message = await websocket.receive()
+            rx_ms = time.time_ns() / 1e6  # a clock ping's t1: as it came off the socket
             if message["type"] == "websocket.disconnect":
                 raise WebSocketDisconnect(message.get("code", 1000))
             text = message.get("text")
@@ -163,7 +212,22 @@ async def serve_ws(websocket: WebSocket, book: TokenBook, token: str | None) -> 
                 raise BinaryFrame
             kind, mid = _peek(text)
             try:
-                if kind == "render":
+                if kind == "clock":
+                    ping = ClockPing.model_validate_json(text)
+                    if clock_bucket.take():
+                        client.offer_control(clock_echo(ping, rx_ms))
+                    else:
+                        client.offer_control(
+                            json.dumps(
+                                {
+                                    "type": "error",
+                                    "id": ping.id,
+                                    "status": 429,
+                                    "detail": f"at most {CLOCK_RATE_HZ:g} clock pings a second",
+                                }
+                            )
+                        )
+                elif kind == "render":
                     render.add(RenderReport.model_validate_json(text))
                 elif kind == "arm_target":
                     msg = WsArmTarget.model_validate_json(text)
@@ -183,12 +247,12 @@ async def serve_ws(websocket: WebSocket, book: TokenBook, token: str | None) -> 
                     inflight.add(task)
                     task.add_done_callback(inflight.discard)
                 else:
-                    bad(f"unknown message type {kind!r} (render, arm_target)")
+                    bad(f"unknown message type {kind!r} (render, arm_target, clock)")
             except ValidationError as exc:
                 err = exc.errors()[0]
                 detail = f"{'.'.join(map(str, err.get('loc', ())))}: {err.get('msg', '')}"
                 bad(detail)
-                if kind == "arm_target":
+                if kind in ("arm_target", "clock"):
                     client.offer_control(
                         json.dumps({"type": "error", "id": mid, "status": 422, "detail": detail})
                     )

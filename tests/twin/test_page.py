@@ -17,7 +17,7 @@ import pytest
 from services.stack.broker import MosquittoBroker
 from services.stack.browser import HEADLESS_ARGS, chromium_binary
 from services.twin_state.api import WEB_DIR
-from shared.schemas import ArmCommand, Prediction, now_ns
+from shared.schemas import ArmCommand, Prediction, TrajectoryPoint, now_ns
 from shared.topics import ARM_COMMAND, GLOVE_PREDICTED, TWIN_ARM_TARGET
 from tests.conftest import BusFactory
 from tests.twin.conftest import ADMIN, TwinFactory
@@ -94,6 +94,7 @@ async def test_page_follows_a_real_recording_switches_mode_and_moves_the_arm(
                     horizon_ms=40.0,
                     t_target_ns=t + 300_000_000,
                     hand=hand_at(rec, 0),
+                    points=(TrajectoryPoint(t_target_ns=t + 300_000_000, hand=hand_at(rec, 0)),),
                     predictor="test",
                 ),
                 glove="g1",

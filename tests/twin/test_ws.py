@@ -4,6 +4,7 @@ are dropped, never slow anyone else; auth; render reports from the page."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import socket
 import time
@@ -220,3 +221,52 @@ async def test_arm_targets_over_the_websocket_are_answered_on_it(
         assert "elbow" in bad["detail"]
         got = await ask(ws, {**target, "id": "t4"})  # the socket goes on
         assert got["outcome"] == "accepted"
+
+
+async def test_clock_pings_are_echoed_with_the_twins_times_validated_and_bounded(
+    twin: Twin,
+) -> None:
+    async def answers(ws: ClientConnection, n: int) -> list[dict[str, Any]]:
+        out: list[dict[str, Any]] = []
+        async with asyncio.timeout(5):
+            while len(out) < n:
+                got = json.loads(await ws.recv())
+                if got.get("type") in ("clock", "error"):
+                    out.append(got)
+        return out
+
+    async with websockets.connect(f"{twin.ws_url}?token={VIEWER}") as ws:
+        t0 = time.time_ns() / 1e6
+        await ws.send(json.dumps({"type": "clock", "id": "k1", "t0": t0}))
+        [echo] = await answers(ws, 1)
+        t3 = time.time_ns() / 1e6
+        assert echo["type"] == "clock" and echo["id"] == "k1" and echo["t0"] == t0
+        assert t0 <= echo["t1"] <= echo["t2"] <= t3  # one host: one clock, in order
+        for bad in (
+            {"type": "clock", "id": "k2", "t0": -1.0},
+            {"type": "clock", "id": "k3", "t0": 1.0, "extra": 1},
+            {"type": "clock", "id": "k4", "t0": "soon"},
+        ):
+            await ws.send(json.dumps(bad))
+        refused = await answers(ws, 3)
+        assert [(r["type"], r["id"], r["status"]) for r in refused] == [
+            ("error", "k2", 422),
+            ("error", "k3", 422),
+            ("error", "k4", 422),
+        ]
+        # a flood: the burst is answered, the rest refused (429), the socket goes on
+        for i in range(40):
+            await ws.send(json.dumps({"type": "clock", "id": f"f{i}", "t0": t0}))
+        got = await answers(ws, 16)
+        assert any(g["type"] == "clock" for g in got)
+        await asyncio.sleep(0.3)
+        rest: list[dict[str, Any]] = []
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(0.5):
+                while True:
+                    m = json.loads(await ws.recv())
+                    if m.get("type") in ("clock", "error"):
+                        rest.append(m)
+        statuses = [g.get("status", 200) for g in got + rest]
+        assert 429 in statuses and statuses.count(200) <= 17
+        await ws.ping()  # still open

@@ -1,7 +1,12 @@
-// The 3D web twin: hand (real + predicted ghost) and six-joint arm, live from the WebSocket.
-// Forward kinematics come from the server (Eq. 4 in services/twin_state/kinematics.py; the
-// arm's bodies and joints from its MJCF via /api/v1/arm/model); this page only places meshes. It measures its own frame interval and
-// scene-update time (apply one state + render once) and reports both back on the WebSocket.
+// The 3D web twin: hand (shown + predicted ghost) and six-joint arm, live from the WebSocket.
+// The solid hand is the hand at this frame's instant: the newest real sample and the
+// prediction's trajectory, sampled at the frame time on the twin's clock (the page estimates
+// its offset to the twin over the WebSocket), through the hand's forward kinematics of Eq. 4
+// computed here (a port of services/twin_state/kinematics.py; a test holds the two within
+// 1e-9). The sampler mirrors shared/trajectory.py. The ghost is the prediction's headline
+// pose from the server; the arm's bodies and joints come from its MJCF (/api/v1/arm/model).
+// It measures its own frame interval and scene-update time (apply one state + render once)
+// and reports both back on the WebSocket.
 import * as THREE from "three";
 import { chartScale } from "/static/chart.js";
 
@@ -10,11 +15,110 @@ const RANGES = { gripper: [0, 70] }; // until the arm model's limits arrive
 const TWIN_DRIVES = ["Digital2Real", "Digital2Digital"];
 const $ = (id) => document.getElementById(id);
 
-// Everything a test (or a curious person) may read from the console.
+// Everything a test (or a curious person) may read from the console. `shown` is the hand
+// drawn in each frame: {t_ms: the frame's instant on the twin's clock (ms since the epoch),
+// shown: its seven angles, raw: the newest real sample's}, the last SHOWN_MAX frames.
 const gt = (window.greentwin = {
   state: null, version: null, mode: null, applied: 0, handMoves: 0, armMoves: 0,
   sceneMs: [], frameMs: [], applyMs: [], renderMs: [], lagMs: [], webgl: true, lastTarget: null, lastModeStatus: null, errors: [],
+  shown: [], clock: { offset_ms: 0, rtt_ms: null, n: 0 },
 });
+const SHOWN_MAX = 30000;
+
+// -- the hand: forward kinematics (Eq. 4) and the trajectory sampler ----------------------
+// Port of services/twin_state/kinematics.py: RM = Rz(0)·Ry(palm_y)·Rx(palm_x); a finger flexes
+// about the palm's x axis, its middle joint as far again as its base.
+const FINGERS = ["thumb", "index", "middle", "ring", "little"];
+const HAND_JOINTS = [...FINGERS, "palm_x", "palm_y"];
+const FINGER_BASES = {
+  thumb: [-0.045, 0.010, 0.0], index: [-0.027, 0.090, 0.0], middle: [-0.009, 0.095, 0.0],
+  ring: [0.009, 0.090, 0.0], little: [0.027, 0.080, 0.0],
+};
+const FINGER_SEGMENTS = {
+  thumb: [0.035, 0.030], index: [0.045, 0.030], middle: [0.050, 0.032], ring: [0.046, 0.030], little: [0.036, 0.025],
+};
+const RAD = Math.PI / 180;
+const rotX = (g) => { const c = Math.cos(g), s = Math.sin(g); return [1, 0, 0, 0, c, -s, 0, s, c]; };
+const rotY = (b) => { const c = Math.cos(b), s = Math.sin(b); return [c, 0, s, 0, 1, 0, -s, 0, c]; };
+const rotZ = (a) => { const c = Math.cos(a), s = Math.sin(a); return [c, -s, 0, s, c, 0, 0, 0, 1]; };
+function mul3(a, b) { // 3×3, row-major
+  const out = new Array(9);
+  for (let i = 0; i < 3; i++) for (let j = 0; j < 3; j++) {
+    out[3 * i + j] = a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j];
+  }
+  return out;
+}
+const apply3 = (m, v) => [0, 1, 2].map((i) => m[3 * i] * v[0] + m[3 * i + 1] * v[1] + m[3 * i + 2] * v[2]);
+const add3 = (a, b) => [a[0] + b[0], a[1] + b[1], a[2] + b[2]];
+function handPose(angles) { // seven angles (thumb … little, palm_x, palm_y) → {palm_rotation, fingers}
+  const rm = mul3(mul3(rotZ(0), rotY(angles[6] * RAD)), rotX(angles[5] * RAD));
+  const fingers = FINGERS.map((name, f) => {
+    const base = FINGER_BASES[name], [l1, l2] = FINGER_SEGMENTS[name], flex = angles[f] * RAD;
+    const middle = add3(base, apply3(rotX(-flex), [0, l1, 0]));
+    const tip = add3(middle, apply3(rotX(-2 * flex), [0, l2, 0]));
+    return [base, middle, tip].map((p) => apply3(rm, p));
+  });
+  return { palm_rotation: rm.map((x) => Math.min(1, Math.max(-1, x))), fingers };
+}
+// Mirror of shared/trajectory.py: the real sample at its sense time, then the points after it;
+// linear between knots (the palm's tilts the short way round), clamped for at most 200 ms
+// outside them, never extrapolated; null beyond (the caller shows the real sample then).
+const MAX_BEFORE_MS = 200, MAX_AFTER_MS = 200;
+const wrapDeg = (x) => 180 - ((((180 - x) % 360) + 360) % 360);
+const LO = [0, 0, 0, 0, 0, -180, -180], HI = [45, 45, 45, 45, 45, 180, 180];
+function interpolate(a, b, f) {
+  return a.map((x, i) => {
+    const tilt = i >= 5;
+    const d = tilt ? wrapDeg(b[i] - x) : b[i] - x;
+    const y = tilt ? wrapDeg(x + f * d) : x + f * d;
+    return Math.min(HI[i], Math.max(LO[i], y));
+  });
+}
+function sampleKnots(knots, t) { // knots: [[t_ms, angles], …] in time order
+  if (!knots.length) return null;
+  const [tFirst, first] = knots[0], [tLast, last] = knots[knots.length - 1];
+  if (t <= tFirst) return tFirst - t <= MAX_BEFORE_MS ? first.slice() : null;
+  if (t >= tLast) return t - tLast <= MAX_AFTER_MS ? last.slice() : null;
+  const i = knots.findIndex(([ti]) => ti >= t);
+  const [t0, a] = knots[i - 1], [t1, b] = knots[i];
+  return interpolate(a, b, (t - t0) / (t1 - t0));
+}
+const anglesOf = (h) => HAND_JOINTS.map((j) => h[j]);
+function handKnots(hand) { // a HandView → the knots the page samples
+  const knots = [];
+  let tReal = -Infinity;
+  if (hand.real && hand.real_t_sense_ns != null) {
+    tReal = hand.real_t_sense_ns / 1e6;
+    knots.push([tReal, anglesOf(hand.real)]);
+  }
+  for (const p of hand.trajectory || []) {
+    const t = p.t_target_ns / 1e6;
+    if (t > tReal) knots.push([t, anglesOf(p.hand)]);
+  }
+  return knots;
+}
+gt.fk = (angles) => handPose(angles);
+gt.sampleKnots = (knots, t) => sampleKnots(knots, t);
+
+// -- the page's clock against the twin's (NTP-style, the sample with the smallest round trip)
+const pageNow = () => performance.timeOrigin + performance.now();
+const clockSamples = [];
+let clockSeq = 0;
+function pingClock() {
+  if (!ws || ws.readyState !== WebSocket.OPEN) return;
+  ws.send(JSON.stringify({ type: "clock", id: `k${++clockSeq}`, t0: pageNow() }));
+}
+function onClock(m) {
+  const t3 = pageNow();
+  if (![m.t0, m.t1, m.t2].every(Number.isFinite)) return;
+  const rtt = (t3 - m.t0) - (m.t2 - m.t1);
+  if (rtt < 0 || rtt > 10000) return;
+  clockSamples.push({ offset: ((m.t1 - m.t0) + (m.t2 - t3)) / 2, rtt });
+  if (clockSamples.length > 16) clockSamples.shift();
+  const best = clockSamples.reduce((a, b) => (b.rtt < a.rtt ? b : a));
+  gt.clock = { offset_ms: best.offset, rtt_ms: best.rtt, n: gt.clock.n + 1 };
+}
+setInterval(pingClock, 2000);
 
 // -- token -----------------------------------------------------------------------------
 const fromHash = new URLSearchParams(location.hash.slice(1)).get("token");
@@ -248,9 +352,10 @@ gt.sync = SYNC;
 let pending = null;
 let lastHandKey = "", lastArmKey = "";
 
+const pickHand = (st) => st.hands.find((h) => h.glove !== "console" && h.real) || st.hands[0];
+
 function applyState(st) {
-  const hand = st.hands.find((h) => h.glove !== "console" && h.real) || st.hands[0];
-  realHand.apply(hand ? hand.real_pose : null);
+  const hand = pickHand(st);
   ghostHand.apply(hand && hand.predicted_pose ? hand.predicted_pose : null);
   const a = st.arms[0];
   arm.apply(a ? a.reported || a.desired : null);
@@ -270,23 +375,45 @@ function applyState(st) {
   chartPush(st, hand);
 }
 
+// The hand at this frame's instant (the frame time on the twin's clock); true when it moved.
+let lastShownKey = "";
+function showHand(now) {
+  const hand = gt.state ? pickHand(gt.state) : null;
+  const tMs = performance.timeOrigin + now + gt.clock.offset_ms;
+  let angles = hand ? sampleKnots(handKnots(hand), tMs) : null;
+  if (!angles && hand && hand.real) angles = anglesOf(hand.real); // too far: the real sample
+  if (angles && hand.real && gt.clock.n > 0) {
+    if (gt.shown.length >= SHOWN_MAX) gt.shown.splice(0, 1000);
+    gt.shown.push({ t_ms: tMs, shown: angles, raw: anglesOf(hand.real) });
+  }
+  const key = angles ? angles.join(",") : "";
+  if (key === lastShownKey) return false;
+  lastShownKey = key;
+  realHand.apply(angles ? handPose(angles) : null);
+  gt.shownHand = angles;
+  return true;
+}
+
 let lastFrame = null;
 function frame(now) {
   if (lastFrame !== null) gt.frameMs.push(now - lastFrame);
   lastFrame = now;
-  if (pending) {
-    const st = pending;
-    pending = null;
-    const t0 = performance.now();
-    applyState(st);
-    const t1 = performance.now();
+  const st = pending;
+  pending = null;
+  const t0 = performance.now();
+  if (st) applyState(st);
+  const moved = showHand(now);
+  const t1 = performance.now();
+  if (st || moved) {
     if (renderer) {
       renderer.render(scene, camera);
       if (SYNC) { const gl = renderer.getContext(); gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, pixel); }
     }
     const t2 = performance.now();
-    gt.sceneMs.push(t2 - t0);
-    if (gt.applyMs.length < 100000) { gt.applyMs.push(t1 - t0); gt.renderMs.push(t2 - t1); }
+    if (st) { // timed per new state, as before: apply (now with the hand's FK) + render
+      gt.sceneMs.push(t2 - t0);
+      if (gt.applyMs.length < 100000) { gt.applyMs.push(t1 - t0); gt.renderMs.push(t2 - t1); }
+    }
   }
   requestAnimationFrame(frame);
 }
@@ -299,12 +426,21 @@ function connect() {
   if (ws) ws.close();
   const proto = location.protocol === "https:" ? "wss" : "ws";
   ws = new WebSocket(`${proto}://${location.host}/api/v1/ws?token=${encodeURIComponent(token())}`);
-  ws.onopen = () => { $("conn").textContent = "live"; };
+  ws.onopen = () => {
+    $("conn").textContent = "live";
+    clockSamples.length = 0; // a new connection: measure again (a few quickly, then every 2 s)
+    for (let i = 0; i < 5; i++) setTimeout(pingClock, 100 * i);
+  };
   ws.onclose = (e) => {
     $("conn").textContent = `disconnected (${e.code}${e.reason ? " " + e.reason : ""})`;
     if (e.target === ws) setTimeout(connect, 2000);
   };
-  ws.onmessage = (e) => { pending = JSON.parse(e.data); };
+  ws.onmessage = (e) => {
+    const msg = JSON.parse(e.data);
+    if (msg.type === "clock") onClock(msg);
+    else if (msg.type === "error") gt.errors.push(`ws ${msg.status}: ${msg.detail}`);
+    else if (msg.type === undefined) pending = msg; // a state
+  };
 }
 let reportedScene = 0, reportedFrame = 0;
 setInterval(() => {
