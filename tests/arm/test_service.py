@@ -13,6 +13,7 @@ from services.arm_commander.settings import ArmSettings
 from shared.recordings import read_take
 from shared.schemas import (
     ARM_JOINTS,
+    FINGERS,
     ArmCommand,
     ArmJoints,
     ArmReply,
@@ -22,6 +23,8 @@ from shared.schemas import (
     GloveSample,
     HandAngles,
     Mode,
+    Prediction,
+    TrajectoryPoint,
     TwinMode,
     now_ns,
 )
@@ -30,6 +33,7 @@ from shared.topics import (
     ARM_ESTOP,
     ARM_REPLY,
     ARM_STATE,
+    GLOVE_PREDICTED,
     GLOVE_SAMPLE,
     TWIN_ARM_TARGET,
     TWIN_MODE,
@@ -230,3 +234,44 @@ async def test_long_silence_moves_slowly_to_the_safe_pose(
             abs(b.joints.base - a.joints.base) <= DEFAULT.safe_pose_speed_dps * max(dt, 0.04) + 1e-6
         )
     assert abs(sp[-1].joints.base) < abs(sp[0].joints.base)  # heading to base = 0
+
+
+async def test_the_followed_gloves_predictions_aim_its_commands_through_the_broker(
+    make_bus: BusFactory, start_arm: StartArm
+) -> None:
+    cmds, states, _ = await watch(make_bus)
+    twin = await make_bus("twin", user="twin_state")
+    await twin.publish(TWIN_MODE, mode("Real2Digital"))
+    await start_arm(ArmSettings(glove="g1"))
+    await states.wait_for(lambda s: s.mode == "Real2Digital")
+    glove = await make_bus("ingest", user="glove_ingest")
+    predictor = await make_bus("predictor", user="predictor")
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    for i in range(40):
+        hand = HandAngles(thumb=10, index=10, middle=10, ring=10, little=10, palm_x=0, palm_y=5)
+        s = GloveSample(glove="g1", seq=i, t_sense_ns=now_ns(), hand=hand, source="replay")
+        await glove.publish(GLOVE_SAMPLE, s, glove="g1")
+        closing = tuple(
+            TrajectoryPoint(
+                t_target_ns=s.t_sense_ns + 20_000_000 * k,
+                hand=hand.model_copy(update={f: 10.0 + 6.0 * k for f in FINGERS}),
+            )
+            for k in range(1, 6)
+        )
+        p = Prediction(
+            glove="g1", seq=i, t_sense_ns=s.t_sense_ns, horizon_ms=20.0,
+            t_target_ns=closing[0].t_target_ns, hand=closing[0].hand, points=closing,
+            predictor="test",
+        )  # fmt: skip
+        await predictor.publish(GLOVE_PREDICTED, p, glove="g1")
+        await asyncio.sleep(max(0.0, t0 + (i + 1) * 0.02 - loop.time()))
+    await states.wait_for(lambda s: s.status == "halted", timeout=3)
+    glove_cmds = [c for c in cmds.items if c.source == "glove"]
+    assert glove_cmds and all(c.aim is not None and c.aim_raw is not None for c in glove_cmds)
+    # The servo model's latency (no serial frame): each command aims 15 ms past its send time.
+    assert all(c.t_reach_ns == c.t_ns + 15_000_000 for c in cmds.items)
+    aimed = [c for c in glove_cmds if c.aim != c.aim_raw]
+    assert aimed, "no command used the trajectory"  # the broker lets predictions through
+    assert all(c.aim.elbow > c.aim_raw.elbow for c in aimed)  # type: ignore[union-attr]
+    assert all(within_limits(c.joints) for c in cmds.items)  # the limits still bound it
