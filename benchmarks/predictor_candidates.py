@@ -7,8 +7,9 @@ glove). Goal: ≤ 50 µs per glove per sample, batched.
 
 Two rows per batch size: `one` is a single horizon (`--horizon-ms`, what the service served
 before trajectories), `trajectory` is what it serves now: every candidate at every horizon of
-the model (`candidate_steps_deg`, one actor call), the selector's choice per step, and with
-`--messages` also the `Prediction` messages built (`Predictor._prediction`).
+the model (`candidate_steps_deg`, one actor call) and the selector's choice per step; with
+`--messages` a third row times building the N `Prediction` messages alone
+(`Predictor._prediction`, the whole trajectory each).
 
     python benchmarks/predictor_candidates.py --repeat 300 --batches 1,10,100 --messages
 """
@@ -51,29 +52,35 @@ def main() -> None:
     ks = tuple(sorted(model.horizons))
     for n in (int(b) for b in args.batches.split(",")):
         walk = np.cumsum(rng.normal(0, 1.0, (args.repeat + 40, n, 7)), axis=0) + 20.0
-        for path in ("one", "trajectory"):
+        paths = ("one", "trajectory", "messages") if args.messages else ("one", "trajectory")
+        for path in paths:
             sel = Selector(bank.names)
             gloves = [f"g{i}" for i in range(n)]
             times = []
             for step in range(20, args.repeat + 20):
                 wins = np.transpose(walk[step - 19 : step + 1], (1, 0, 2))  # (n, 20, 7)
+                if path == "messages":  # the inputs of the message step, made untimed
+                    items = [_Pending(_sample(f"g{g}", step, wins[g, -1]), 0) for g in range(n)]
+                    many = norm.transform(candidate_steps_deg(bank, norm, wins, ks))
+                    _, served = sel.serve_steps(gloves, [step] * n, ks, many)
+                    out = to_message_range(norm.inverse(served).reshape(-1, 7))
+                    out = out.reshape(served.shape)
                 t0 = time.perf_counter()
+                if path == "messages":
+                    for g, item in enumerate(items):
+                        Predictor._prediction(None, item, ks, k, out[:, g], "x")  # type: ignore[arg-type]
+                    times.append((time.perf_counter() - t0) * 1e6)
+                    continue
                 truth = norm.transform(wins[:, -1])
                 sel.observe_batch(gloves, [step] * n, truth)
                 if path == "one":
                     cands = norm.transform(candidates_deg(bank, norm, wins, k))
                     _, hands = sel.serve_batch(gloves, [step] * n, k, cands)
-                    out = norm.inverse(hands)
+                    norm.inverse(hands)
                 else:
                     many = norm.transform(candidate_steps_deg(bank, norm, wins, ks))
                     _, served = sel.serve_steps(gloves, [step] * n, ks, many)
-                    out = to_message_range(norm.inverse(served).reshape(-1, 7)).reshape(
-                        served.shape
-                    )
-                    if args.messages:
-                        for g in range(n):
-                            item = _Pending(_sample(f"g{g}", step, wins[g, -1]), 0)
-                            Predictor._prediction(None, item, ks, k, out[:, g], "x")  # type: ignore[arg-type]
+                    to_message_range(norm.inverse(served).reshape(-1, 7))
                 times.append((time.perf_counter() - t0) * 1e6)
             t = np.asarray(times[20:])
             p50, p99 = np.percentile(t, 50), np.percentile(t, 99)

@@ -256,7 +256,7 @@ class TwinModel:
         if h.view is None or h.view_key != key:
             h.view, h.view_key = self._build_view(h), key
         return h.view.model_copy(
-            update={"shown": shown, "shown_hand": hand, "shown_for_ns": t if hand else None}
+            update={"shown": shown, "shown_hand": hand, "shown_for_ns": None if hand is None else t}
         )
 
     def _build_view(self, h: _Hand) -> HandView:
