@@ -111,30 +111,45 @@ async def test_the_page_samples_the_trajectory_at_its_frame_time_and_keeps_what_
             await wait_js(page, "window.greentwin.clock.n >= 3")
             clock = await page.evaluate("window.greentwin.clock")
             assert abs(clock["offset_ms"]) < 500 and 0 <= clock["rtt_ms"] < 1000  # one host
-            # A real sample now, and a trajectory closing the thumb over the next 1.5 s.
-            t = now_ns()
+            # A real sample now, and a trajectory closing the thumb over the next 1.5 s. On a
+            # loaded machine the pair may arrive past the bus's age limit (dropped as stale):
+            # then again, fresh, told apart by the seq and the trajectory's length.
             flat = HandAngles(thumb=0, index=5, middle=5, ring=5, little=5, palm_x=170, palm_y=0)
-            s = GloveSample(glove="g1", seq=1, t_sense_ns=t, hand=flat, source="replay")
-            pts = tuple(
-                TrajectoryPoint(
-                    t_target_ns=t + 20_000_000 * k,
-                    hand=flat.model_copy(
-                        update={"thumb": 0.6 * k, "palm_x": (350 + 0.4 * k) % 360 - 180}
-                    ),
+            for attempt in range(5):
+                t, n_pts = now_ns(), 75 - attempt
+                s = GloveSample(glove="g1", seq=attempt, t_sense_ns=t, hand=flat, source="replay")
+                pts = tuple(
+                    TrajectoryPoint(
+                        t_target_ns=t + 20_000_000 * k,
+                        hand=flat.model_copy(
+                            update={"thumb": 0.6 * k, "palm_x": (350 + 0.4 * k) % 360 - 180}
+                        ),
+                    )
+                    for k in range(1, n_pts + 1)
                 )
-                for k in range(1, 76)
-            )
-            pred = Prediction(
-                glove="g1", seq=1, t_sense_ns=t, horizon_ms=20.0, t_target_ns=pts[0].t_target_ns,
-                hand=pts[0].hand, points=pts, predictor="test",
-            )  # fmt: skip
-            await glove.publish(GLOVE_SAMPLE, s, glove="g1")
-            await predictor.publish(GLOVE_PREDICTED, pred, glove="g1")
-            await wait_js(
-                page,
-                "window.greentwin.state && window.greentwin.state.hands.length > 0 && "
-                "window.greentwin.state.hands[0].trajectory.length === 75",
-            )
+                pred = Prediction(
+                    glove="g1", seq=attempt, t_sense_ns=t, horizon_ms=20.0,
+                    t_target_ns=pts[0].t_target_ns, hand=pts[0].hand, points=pts,
+                    predictor="test",
+                )  # fmt: skip
+                await glove.publish(GLOVE_SAMPLE, s, glove="g1")
+                await predictor.publish(GLOVE_PREDICTED, pred, glove="g1")
+                try:
+                    await wait_js(
+                        page,
+                        "window.greentwin.state && window.greentwin.state.hands.length > 0 && "
+                        f"window.greentwin.state.hands[0].real_seq === {attempt} && "
+                        f"window.greentwin.state.hands[0].trajectory.length === {n_pts}",
+                        timeout=3.0,
+                    )
+                    break
+                except TimeoutError:
+                    continue
+            else:
+                pytest.fail("no sample and trajectory reached the page in 5 tries")
+            # From here on every frame was drawn with the trajectory (the state is applied in
+            # the frame, before the hand); before it the page had the real sample alone.
+            since = await page.evaluate("window.greentwin.shown.length")
             await wait_js(
                 page, f"window.greentwin.shown.filter((e) => e.t_ms > {t / 1e6 + 600}).length > 5"
             )
@@ -143,11 +158,11 @@ async def test_the_page_samples_the_trajectory_at_its_frame_time_and_keeps_what_
         finally:
             await browser.close()
     assert errors == []
-    mine = [e for e in shown if e["t_ms"] >= t / 1e6]
+    mine = shown[since:]
     assert len(mine) > 10
     assert all(len(e["shown"]) == 7 and len(e["raw"]) == 7 for e in shown)
     assert all(a["t_ms"] < b["t_ms"] for a, b in itertools.pairwise(shown))  # frame order
-    assert all(e["raw"] == pytest.approx(list(flat.as_array())) for e in mine)  # the real sample
+    assert all(e["raw"] == pytest.approx(list(flat.as_array())) for e in mine)  # the real one
     # Each frame shows the trajectory at its instant (the one sampler's answer, within the
     # ms resolution of a double): the thumb closes as the frames go on.
     for e in mine:
