@@ -77,6 +77,34 @@ def candidates_deg(
     return out
 
 
+def candidate_steps_deg(
+    bank: CandidateBank,
+    norm: MinMaxNormalizer,
+    windows_deg: F64,
+    ks: Sequence[int],
+    maps: tuple[F64, F64] | None = None,
+) -> F64:
+    """`candidates_deg` at every horizon of `ks` at once: (K, C, N, 7) in degrees; `maps` as
+    there (only the learned candidates see the mapped window, each horizon mapped back)."""
+    win = windows_deg.copy()
+    shift = turns_to_centre(win[:, -1, ROLL])
+    win[:, :, ROLL] += shift[:, None]
+    x = norm.transform(win)
+    if maps is None:
+        out = norm.inverse(bank.predict_steps(x, ks))
+    else:
+        learned = [i for i, n in enumerate(bank.names) if n in LEARNED]
+        xm = norm.transform(mapped(win, *maps)) if learned else x
+        per: list[F64] = []
+        for i in range(len(bank.names)):
+            one = bank.steps_of(i, xm if i in learned else x, ks)  # (K, N, 7)
+            hand = norm.inverse(one)
+            per.append(unmapped(hand, *maps) if i in learned else hand)
+        out = np.stack(per, axis=1)
+    out[..., ROLL] -= shift
+    return out
+
+
 class ModelBook:
     """The default model and per-user models (`<models_dir>/<user>.pt`), loaded once."""
 

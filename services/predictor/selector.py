@@ -20,10 +20,11 @@ import numpy as np
 import numpy.typing as npt
 
 from services.predictor.baselines import ConstantVelocity, Hold, kalman_cv
-from services.predictor.model import PredictorModel, residual_base
+from services.predictor.model import PredictorModel, residual_base, residual_base_steps
 
 F64 = npt.NDArray[np.float64]
 PredictFn = Callable[[npt.NDArray[np.floating], int], F64]
+StepsFn = Callable[[npt.NDArray[np.floating], Sequence[int]], F64]
 # q/r of the served Kalman filter per joint (normalized units); the evaluation tunes its own
 # `kalman` on training people, the service has no training data, so one fixed moderate value.
 KALMAN_RATIO = 1e-2
@@ -33,14 +34,27 @@ COMBINED = "combined"
 
 @dataclass(frozen=True)
 class CandidateBank:
-    """Named predictors of normalized windows (N, w, 7) → hands (N, 7), called together."""
+    """Named predictors of normalized windows (N, w, 7) → hands (N, 7), called together;
+    `steps` (optional, one per candidate) answers several horizons at once (K, N, 7)."""
 
     names: tuple[str, ...]
     fns: tuple[PredictFn, ...]
+    steps: tuple[StepsFn | None, ...] = ()
 
     def predict(self, x: npt.NDArray[np.floating], k: int) -> F64:
         """All candidates for a batch: (C, N, 7)."""
         return np.stack([f(x, k) for f in self.fns])
+
+    def predict_steps(self, x: npt.NDArray[np.floating], ks: Sequence[int]) -> F64:
+        """All candidates at every horizon of `ks` for a batch: (K, C, N, 7)."""
+        return np.stack([self.steps_of(i, x, ks) for i in range(len(self.fns))], axis=1)
+
+    def steps_of(self, i: int, x: npt.NDArray[np.floating], ks: Sequence[int]) -> F64:
+        """Candidate `i` at every horizon of `ks`: (K, N, 7)."""
+        many = self.steps[i] if i < len(self.steps) else None
+        if many is not None:
+            return many(x, ks)
+        return np.stack([self.fns[i](x, k) for k in ks])
 
     def index(self, name: str) -> int:
         return self.names.index(name)
@@ -61,19 +75,47 @@ def _kalman(x: npt.NDArray[np.floating], k: int) -> F64:
     return out
 
 
+def _kalman_steps(x: npt.NDArray[np.floating], ks: Sequence[int]) -> F64:
+    coef = _kalman_steps_coef(*x.shape[1:], tuple(ks))  # (j, w, K)
+    z = np.transpose(np.asarray(x, np.float64), (2, 0, 1))  # (j, N, w)
+    out: F64 = np.transpose(z @ coef, (2, 1, 0))  # (K, N, j), BLAS rather than einsum
+    return out
+
+
+@functools.cache
+def _kalman_steps_coef(w: int, j: int, ks: tuple[int, ...]) -> F64:
+    coef: F64 = np.stack([_kalman_coef(w, j, k) for k in ks], axis=2).transpose(1, 0, 2)
+    return np.ascontiguousarray(coef)
+
+
+def _hold_steps(x: npt.NDArray[np.floating], ks: Sequence[int]) -> F64:
+    last = np.asarray(x[:, -1, :], np.float64)
+    return np.broadcast_to(last, (len(ks), *last.shape)).copy()
+
+
+def _cv_steps(x: npt.NDArray[np.floating], ks: Sequence[int]) -> F64:
+    last = np.asarray(x[:, -1, :], np.float64)
+    step = last - np.asarray(x[:, -2, :], np.float64)
+    out: F64 = last[None] + np.asarray(ks, np.float64)[:, None, None] * step[None]
+    return out
+
+
 def bank_for_model(model: PredictorModel | None) -> CandidateBank:
     """What the service serves from: the simple predictors, the model's ridge base (improved
-    form) and the model itself."""
+    form) and the model itself; each also at several horizons in one call."""
     names: list[str] = ["hold", "constant_velocity", "kalman"]
     fns: list[PredictFn] = [Hold().predict, ConstantVelocity().predict, _kalman]
+    steps: list[StepsFn | None] = [_hold_steps, _cv_steps, _kalman_steps]
     if model is not None:
         parts = model.residual
         if parts is not None:
             names.append("ridge")
             fns.append(lambda x, k: residual_base(x, k, parts))
+            steps.append(lambda x, ks: residual_base_steps(x, ks, parts))
         names.append("learned")
         fns.append(model.predict)
-    return CandidateBank(tuple(names), tuple(fns))
+        steps.append(model.predict_steps)
+    return CandidateBank(tuple(names), tuple(fns), tuple(steps))
 
 
 @dataclass
@@ -269,14 +311,37 @@ class Selector:
         """Candidates (C, N, 7) for N gloves at horizon k → served names and hands (N, 7)."""
         states = [self._get(g, k) for g in gloves]
         per_glove = np.transpose(candidates, (1, 0, 2))  # (N, C, 7)
-        n_j = per_glove.shape[2]
-        chosen = np.stack([st.chosen for st in states])  # (N, J)
+        targets = [seq + k for seq in seqs]
+        return self._serve(states, targets, per_glove)
+
+    def serve_steps(
+        self, gloves: Sequence[str], seqs: Sequence[int], ks: Sequence[int], candidates: F64
+    ) -> tuple[list[list[str]], F64]:
+        """`serve_batch` at every horizon of `ks` in one pass: candidates (K, C, N, 7) →
+        served names per horizon and hands (K, N, 7); each (glove, horizon) is its own state,
+        exactly as with one `serve_batch` per horizon (selection, blend and combination)."""
+        n = len(gloves)
+        states = [self._get(g, k) for k in ks for g in gloves]
+        rows = np.transpose(candidates, (0, 2, 1, 3)).reshape(
+            len(ks) * n, *candidates.shape[1:2], -1
+        )
+        targets = [seqs[i % n] + ks[i // n] for i in range(len(states))]
+        names, hands = self._serve(states, targets, rows)
+        return [names[i * n : (i + 1) * n] for i in range(len(ks))], hands.reshape(len(ks), n, -1)
+
+    def _serve(
+        self, states: Sequence[_State], targets: Sequence[int], per_row: F64
+    ) -> tuple[list[str], F64]:
+        """The choice for each state from its candidates (M, C, 7), remembered (with the
+        combination, when `combine`) to be scored at its target seq: names and hands (M, 7)."""
+        n_j = per_row.shape[2]
+        chosen = np.stack([st.chosen for st in states])  # (M, J)
         if chosen.shape[1] != n_j:
             chosen = np.repeat(chosen, n_j, axis=1)  # pooled: one choice for every joint
-        hands: F64 = np.take_along_axis(per_glove, chosen[:, None, :], axis=1)[:, 0].copy()
+        hands: F64 = np.take_along_axis(per_row, chosen[:, None, :], axis=1)[:, 0].copy()
         single = (chosen == chosen[:, :1]).all(axis=1)
         names = [self.names[c[0]] if one else BLEND for c, one in zip(chosen, single, strict=True)]
-        err = np.stack([st.err for st in states])  # (N, C, J)
+        err = np.stack([st.err for st in states])  # (M, C, J)
         if self.blend > 0:
             ready = np.array([st.seen >= self.warmup for st in states])
             if ready.any():
@@ -287,14 +352,14 @@ class Selector:
                     0.0,
                 )
                 w /= w.sum(axis=1, keepdims=True)
-                mixed = ((w > 0).sum(axis=1) > 1).any(axis=1)  # (N,)
+                mixed = ((w > 0).sum(axis=1) > 1).any(axis=1)  # (M,)
                 use = ready & mixed
                 w = np.broadcast_to(w, (*w.shape[:2], n_j))
-                hands[use] = np.einsum("ncj,ncj->nj", w[use], per_glove[use])
+                hands[use] = np.einsum("ncj,ncj->nj", w[use], per_row[use])
                 names = [BLEND if u else nm for u, nm in zip(use, names, strict=True)]
         if not self.combine:
-            for st, seq, c in zip(states, seqs, per_glove, strict=True):
-                st.pending[seq + k] = c
+            for st, target, c in zip(states, targets, per_row, strict=True):
+                st.pending[target] = c
             return names, hands
         # the combination (see the class): computed, remembered to be scored, served per joint
         # where its own recent error is at most the best candidate's
@@ -309,11 +374,11 @@ class Selector:
             w = np.linalg.solve(reg, np.ones((*reg.shape[:-1], 1)))[..., 0]  # (R, J, C)
             w /= w.sum(axis=-1, keepdims=True)
             w = np.broadcast_to(np.transpose(w, (0, 2, 1)), (len(w), w.shape[2], n_j))
-            comb[ready] = np.einsum("ncj,ncj->nj", w, per_glove[ready])
-        remembered = np.concatenate([per_glove, comb[:, None, :]], axis=1)  # (N, C + 1, 7)
-        for st, seq, row in zip(states, seqs, remembered, strict=True):
-            st.pending[seq + k] = row
-        comb_err = np.stack([st.comb_err for st in states])  # (N, J)
+            comb[ready] = np.einsum("ncj,ncj->nj", w, per_row[ready])
+        remembered = np.concatenate([per_row, comb[:, None, :]], axis=1)  # (M, C + 1, 7)
+        for st, target, row in zip(states, targets, remembered, strict=True):
+            st.pending[target] = row
+        comb_err = np.stack([st.comb_err for st in states])  # (M, J)
         use_c = ready[:, None] & (comb_err <= err.min(axis=1))
         if use_c.shape[1] != n_j:
             use_c = np.repeat(use_c, n_j, axis=1)

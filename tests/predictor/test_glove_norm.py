@@ -209,3 +209,27 @@ def test_the_reference_command_and_served_norm_in_evaluate(
     assert {r["predictor"] for r in report["results"]} == {"hold", "served", "served_norm"}
     assert "normalized per glove" in report["labels"]["served_norm"]
     assert report["served_norm_counts"]["20"]
+
+
+def test_the_trajectory_path_maps_the_learned_candidates_at_every_step(
+    tiny_model_path: Path,
+) -> None:
+    """`candidate_steps_deg` with maps is `candidates_deg` with maps at each horizon."""
+    from services.predictor.engine import candidate_steps_deg
+
+    model = PredictorModel.load(tiny_model_path)
+    bank = bank_for_model(model)
+    a = load_takes([FIXTURE / "002"], "dynamic").angles[0]
+    win = np.stack([a[i - 19 : i + 1] for i in range(19, 40)])
+    scale = np.tile([0.5, 2.0, 1.5, 1.0, 0.8, 1.0, 1.0], (len(win), 1))
+    offset = np.tile([3.0, -10.0, 2.0, 0.0, 4.0, 0.0, 0.0], (len(win), 1))
+    ks = tuple(sorted(model.horizons))
+    steps = candidate_steps_deg(bank, model.normalizer, win, ks, (scale, offset))
+    plain = candidate_steps_deg(bank, model.normalizer, win, ks)
+    for i, k in enumerate(ks):
+        one = candidates_deg(bank, model.normalizer, win, k, (scale, offset))
+        assert np.allclose(steps[i], one, atol=1e-3)  # one float32 actor call vs one per k
+    learned = [i for i, n in enumerate(bank.names) if n in ("ridge", "learned")]
+    plain_i = [i for i in range(len(bank.names)) if i not in learned]
+    assert np.allclose(steps[:, plain_i], plain[:, plain_i])
+    assert not np.allclose(steps[:, learned], plain[:, learned])

@@ -105,3 +105,40 @@ def test_pooled_without_combination_is_the_earlier_selector() -> None:
         name, hand = sel.serve("g", seq, 1, np.stack([np.full(7, 0.5), np.full(7, 0.01)]))
     assert name == "b" and np.allclose(hand, 0.01)
     assert sel.recent_error("g", 1).shape == (2,)
+
+
+def test_serve_steps_is_serve_batch_at_every_step_with_the_combination() -> None:
+    """The trajectory path (one `serve_steps` over every horizon) serves, per (glove, step),
+    exactly what one `serve_batch` per horizon serves, with the per-joint selection, the blend
+    and the combination (past `combine_after`, so the combination is served too)."""
+    rng = np.random.default_rng(3)
+    names = ("a", "b", "c", "d")
+    ks, gloves, n_c = (1, 2, 5), ["g0", "g1", "g2"], 4
+    one, many = Selector(names), Selector(names)
+    walk = np.cumsum(rng.normal(0, 0.05, (120, len(gloves), 7)), axis=0)
+    served_names: set[str] = set()
+    for seq in range(len(walk)):
+        truth = walk[seq]
+        one.observe_batch(gloves, [seq] * len(gloves), truth)
+        many.observe_batch(gloves, [seq] * len(gloves), truth)
+        # candidates for seq + k: the truth to come, each with its own bias and noise
+        cands = np.stack(
+            [
+                np.stack(
+                    [
+                        walk[min(seq + k, len(walk) - 1)]
+                        + 0.02 * (c - 1.5)
+                        + rng.normal(0, 0.01 * (c + 1), (len(gloves), 7))
+                        for c in range(n_c)
+                    ]
+                )
+                for k in ks
+            ]
+        )  # (K, C, N, 7)
+        per_step, hands = many.serve_steps(gloves, [seq] * len(gloves), ks, cands)
+        for i, k in enumerate(ks):
+            nm, h = one.serve_batch(gloves, [seq] * len(gloves), k, cands[i])
+            assert per_step[i] == nm
+            assert np.allclose(hands[i], h, rtol=0, atol=1e-12)
+            served_names.update(nm)
+    assert "combined" in served_names, served_names
