@@ -3,10 +3,14 @@
 NATS speaks MQTT 3.1.1 and keeps retained messages, sessions and QoS 1 state in JetStream
 streams; with `stream_replicas: 3` they are replicated to every node, so losing one node
 loses no retained safety state (docs/scaling.md compares it with RabbitMQ's MQTT plugin).
+Each node's config is the shipped one: `nats/node.conf.in` filled in, with the users and
+their catalogue permissions beside it (`docgen.nats_authorization`, what `greentwin nats-auth`
+writes).
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import signal
 import socket
@@ -15,9 +19,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from services.stack.docgen import nats_authorization
 from shared.settings import BusSettings
 
 NATS = shutil.which("nats-server")
+TEMPLATE = Path(__file__).resolve().parents[1] / "nats" / "node.conf.in"
 
 
 def _free_ports(n: int) -> list[int]:
@@ -54,25 +60,33 @@ class NatsCluster:
         ports = _free_ports(12)
         for i in range(3):
             client, cluster, mqtt, monitor = ports[i * 4 : i * 4 + 4]
-            node = NatsNode(
-                f"n{i + 1}", client, cluster, mqtt, monitor, self.root / f"n{i + 1}.conf"
-            )
+            node = NatsNode(f"n{i + 1}", client, cluster, mqtt, monitor, self.root)
             self.nodes.append(node)
         routes = ", ".join(f"nats-route://127.0.0.1:{n.cluster}" for n in self.nodes)
-        users = ", ".join(f'{{user: "{u}", password: "{p}"}}' for u, p in self.users.items())
+        template = TEMPLATE.read_text()
         for n in self.nodes:
-            store = self.root / n.name
+            folder = self.root / n.name
+            store = folder / "jetstream"
             store.mkdir(parents=True, exist_ok=True)
-            n.conf.write_text(
-                f"server_name: {n.name}\n"
-                f"listen: 127.0.0.1:{n.client}\n"
-                f"http: 127.0.0.1:{n.monitor}\n"
-                f"jetstream {{ store_dir: {store}, max_mem: 64M, max_file: 256M }}\n"
-                f"cluster {{ name: greentwin, listen: 127.0.0.1:{n.cluster},"
-                f" routes: [{routes}] }}\n"
-                f"mqtt {{ listen: 127.0.0.1:{n.mqtt}, stream_replicas: 3 }}\n"
-                f"authorization {{ users: [{users}] }}\n"
-            )
+            fields = {
+                "NAME": n.name,
+                "HOST": "127.0.0.1",
+                "CLIENT_PORT": str(n.client),
+                "CLUSTER_PORT": str(n.cluster),
+                "MQTT_PORT": str(n.mqtt),
+                "MONITOR_PORT": str(n.monitor),
+                "ROUTES": routes,
+                "STORE_DIR": str(store),
+            }
+            conf = template
+            for key, value in fields.items():
+                conf = conf.replace(f"@{key}@", value)
+            assert not re.search(r"@[A-Z_]+@", conf), "a field of nats/node.conf.in is unset"
+            n.conf = folder / "node.conf"
+            n.conf.write_text(conf)
+            auth = folder / "authorization.conf"
+            auth.write_text(nats_authorization(self.users))
+            auth.chmod(0o600)
 
     @property
     def brokers(self) -> list[str]:

@@ -27,8 +27,9 @@ app = typer.Typer(
 def docs(
     check: Annotated[bool, typer.Option(help="only report stale files; exit 1 if any")] = False,
 ) -> None:
-    """Regenerate docs/topics.md, docs/schemas/*.json, docs/configuration.md and
-    mosquitto/acl from the models, the topic catalogue and the settings."""
+    """Regenerate docs/topics.md, docs/schemas/*.json, docs/configuration.md,
+    mosquitto/acl and nats/authorization.conf.in from the models, the topic catalogue and the
+    settings."""
     if check:
         stale = docgen.stale()
         for path in stale:
@@ -36,6 +37,43 @@ def docs(
         raise typer.Exit(1 if stale else 0)
     for path in docgen.write():
         typer.echo(f"wrote {path}")
+
+
+@app.command("nats-auth")
+def nats_auth(
+    out: Annotated[Path, typer.Argument(help="the file to write (mode 0600)")],
+) -> None:
+    """Write a NATS node's authorization.conf (nats/node.conf.in includes it): every broker
+    user with its catalogue permissions and its password from GREENTWIN_MQTT_PASSWORD_<USER>
+    (as mosquitto/make-passwd.sh), plus GREENTWIN_MQTT_EXTRA_USERS "name:password …"
+    (gloves, nodes: their own topics only)."""
+    import os
+    import re
+
+    from shared.users import USERS
+
+    passwords: dict[str, str | None] = {}
+    missing = []
+    for user in USERS:
+        var = docgen.nats_password_variable(user)
+        passwords[user] = os.environ.get(var) or None
+        if passwords[user] is None:
+            missing.append(var)
+    if missing:
+        typer.echo(f"nats-auth: set {' '.join(missing)}", err=True)
+        raise typer.Exit(2)
+    for pair in os.environ.get("GREENTWIN_MQTT_EXTRA_USERS", "").split():
+        name, _, password = pair.partition(":")
+        if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", name) or not password:
+            typer.echo(f"nats-auth: bad extra user {name!r} (name:password)", err=True)
+            raise typer.Exit(2)
+        passwords[name] = password
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.touch(mode=0o600)
+    tmp.chmod(0o600)
+    tmp.write_text(docgen.nats_authorization(passwords))
+    tmp.replace(out)
+    typer.echo(f"nats-auth: wrote {out} ({len(passwords)} users)")
 
 
 @app.command()

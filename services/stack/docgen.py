@@ -1,5 +1,7 @@
 """Generates docs/schemas/*.json, docs/topics.md and docs/configuration.md from the models,
-the topic table and the settings, and mosquitto/acl from the topic table and the users."""
+the topic table and the settings; and from the topic table and the users the brokers'
+authorization: mosquitto/acl and the NATS cluster's per-user permissions
+(nats/authorization.conf.in, rendered with the passwords by `greentwin nats-auth`)."""
 
 from __future__ import annotations
 
@@ -7,6 +9,8 @@ import importlib
 import inspect
 import json
 import pkgutil
+import re
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +22,7 @@ from shared.users import EXTRA, READ_ALL, READ_WRITE_ALL, USERS
 
 DOCS = Path(__file__).resolve().parents[2] / "docs"
 ACL = DOCS.parent / "mosquitto" / "acl"
+NATS_AUTH_TEMPLATE = DOCS.parent / "nats" / "authorization.conf.in"
 
 
 def schema_files() -> dict[str, str]:
@@ -105,6 +110,124 @@ def _wrap(text: str, width: int = 90) -> list[str]:
     return [*lines, line] if line else lines
 
 
+# -- NATS (the clustered broker, docs/scaling.md) -----------------------------------------
+# nats-server's MQTT listener maps a topic to a subject (`/` → `.`, `+` → `*`, `#` → `>`) and
+# checks a user's NATS permissions on the subject. It also subscribes, for the client, to
+# internal subjects: a QoS 1 subscription is a JetStream consumer delivering to
+# `$MQTT.sub.<nuid>`, so a user that reads any QoS 1 topic needs subscribe on `$MQTT.sub.>`
+# (an MQTT client cannot subscribe to it itself: nats-server refuses such filters). Sessions,
+# retained messages, wills' storage and QoS 1 acknowledgements go through the server's own
+# internal client and need nothing. A will is published with the user's own permissions.
+# Every user is MQTT only (`allowed_connection_types`), so `$MQTT.sub.>` cannot be read over
+# the plain NATS protocol. nats-server 2.9 refuses topics with `.` or spaces in a level.
+NATS_INTERNAL_QOS1 = "$MQTT.sub.>"
+
+
+def nats_subject(topic_filter: str) -> str:
+    """An MQTT topic or filter as the NATS subject nats-server's MQTT listener uses."""
+    levels = topic_filter.split("/")
+    for level in levels:
+        if not level or "." in level or " " in level:
+            raise ValueError(f"{topic_filter!r}: NATS's MQTT cannot carry the level {level!r}")
+    return ".".join({"+": "*", "#": ">"}.get(level, level) for level in levels)
+
+
+def _nats_read(topic_filter: str) -> list[str]:
+    """Subscribe permissions for one MQTT filter: `a/#` is subscribed as `a.>` and `a`."""
+    subject = nats_subject(topic_filter)
+    return [subject[:-2], subject] if subject.endswith(".>") else [subject]
+
+
+def nats_permissions(user: str) -> dict[str, list[str]]:
+    """The subjects `user` may publish and subscribe to: what mosquitto/acl gives it, from the
+    catalogue; for a user outside shared/users.py (a glove, a node) the own-name rules only."""
+    pub: list[str] = []
+    sub: list[str] = []
+    qos1_read = False
+    if user in READ_WRITE_ALL:
+        pub.append(nats_subject(f"{ROOT}/#"))
+    if user in READ_WRITE_ALL | READ_ALL:
+        sub += _nats_read(f"{ROOT}/#")
+        qos1_read = any(spec.qos >= 1 for spec in CATALOGUE)
+    for spec in CATALOGUE:
+        if spec.own_write is not None:
+            pub.append(nats_subject(spec.filter(**{spec.own_write: user})))
+        if spec.own_read is not None:
+            sub += _nats_read(spec.filter(**{spec.own_read: user}))
+            qos1_read |= spec.qos >= 1
+        if user in spec.publishers:
+            pub.append(nats_subject(spec.filter()))
+        if user in spec.readers:
+            sub += _nats_read(spec.filter())
+            qos1_read |= spec.qos >= 1
+    if qos1_read:
+        sub.append(NATS_INTERNAL_QOS1)
+    return {"publish": _covered(pub), "subscribe": _covered(sub)}
+
+
+def _covered(subjects: list[str]) -> list[str]:
+    """Without duplicates and without a subject another one of the list already covers (a
+    user's own glove under `glove.*.sample`)."""
+    out = list(dict.fromkeys(subjects))
+    return [s for s in out if not any(o != s and _covers(o, s) for o in out)]
+
+
+def _covers(wide: str, narrow: str) -> bool:
+    w, n = wide.split("."), narrow.split(".")
+    for i, token in enumerate(w):
+        if token == ">":
+            return len(n) > i
+        if i >= len(n) or (token != "*" and token != n[i]) or (token == "*" and n[i] == ">"):
+            return False
+    return len(w) == len(n)
+
+
+def _nats_list(subjects: list[str]) -> str:
+    return "[" + ", ".join(json.dumps(s) for s in subjects) + "]"
+
+
+def nats_password_variable(user: str) -> str:
+    """The environment variable with a user's password (the same as mosquitto/make-passwd.sh)."""
+    return "GREENTWIN_MQTT_PASSWORD_" + re.sub(r"[^A-Za-z0-9]", "_", user).upper()
+
+
+def nats_authorization(passwords: Mapping[str, str | None] | None = None) -> str:
+    """The `authorization` block of a NATS node: every user of shared/users.py (or those
+    of `passwords`, in its order) with its permissions. A password None is written as the
+    placeholder `@GREENTWIN_MQTT_PASSWORD_<USER>@` (the checked-in template)."""
+    users = passwords if passwords is not None else dict.fromkeys(USERS)
+    out = [
+        "# greentwin NATS users and permissions. Generated by `greentwin docs` (the template,",
+        "# nats/authorization.conf.in) and `greentwin nats-auth` (with the passwords) from",
+        "# shared/topics.py and shared/users.py, the same source as mosquitto/acl. MQTT topics",
+        "# are NATS subjects here: / is ., + is *, # is >. $MQTT.sub.> is the delivery subject",
+        "# of QoS 1 subscriptions (JetStream consumers); users are MQTT-only, so nobody reads",
+        "# it over the NATS protocol.",
+        "authorization {",
+        "  users = [",
+    ]
+    for user, password in users.items():
+        perms = nats_permissions(user)
+        pw = f"@{nats_password_variable(user)}@" if password is None else password
+        about = USERS.get(user, "A device user: its own glove, node and status topics only.")
+        sub = perms["subscribe"]
+        sub_line = f"allow: {_nats_list(sub)}" if sub else 'deny: [">"]'
+        out += [
+            *(f"    # {line}" for line in _wrap(about, 86)),
+            "    {",
+            f"      user: {json.dumps(user)}",
+            f"      password: {json.dumps(pw)}",
+            '      allowed_connection_types: ["MQTT"]',
+            "      permissions: {",
+            f"        publish: {{ allow: {_nats_list(perms['publish'])} }}",
+            f"        subscribe: {{ {sub_line} }}",
+            "      }",
+            "    }",
+        ]
+    out += ["  ]", "}"]
+    return "\n".join(out) + "\n"
+
+
 def settings_classes() -> list[type[BaseSettings]]:
     """BusSettings, then each service's settings class (services/<name>/settings.py)."""
     import services
@@ -162,6 +285,7 @@ def expected_files() -> dict[Path, str]:
     files[DOCS / "topics.md"] = topics_markdown()
     files[DOCS / "configuration.md"] = configuration_markdown()
     files[ACL] = acl_text()
+    files[NATS_AUTH_TEMPLATE] = nats_authorization()
     return files
 
 

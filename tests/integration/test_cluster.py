@@ -1,16 +1,16 @@
 """A three-node NATS cluster (MQTT + JetStream): one node SIGKILLed under a 10-glove stream.
 
 The services take a list of brokers and fail over; retained safety state (mode, e-stop) is
-replicated, so losing a node loses none of it. Timings here are bounds for a loaded machine;
-benchmarks/cluster_failover.py measures them.
+replicated, so losing a node loses none of it. Each user has the catalogue's permissions
+(test_cluster_acl.py checks them), so every user here does only what it may. Timings here are
+bounds for a loaded machine; benchmarks/cluster_failover.py measures them.
 """
 
 from __future__ import annotations
 
 import asyncio
-import secrets
 import time
-from collections.abc import AsyncIterator, Iterator, Mapping
+from collections.abc import AsyncIterator, Mapping
 from pathlib import Path
 
 import pytest
@@ -28,15 +28,12 @@ pytestmark = [
     ),
 ]
 HAND = HandAngles(thumb=10, index=20, middle=30, ring=20, little=10, palm_x=5, palm_y=10)
-USERS = ("twin_state", "glove_ingest", "predictor")
 
 
-@pytest.fixture(scope="module")
-def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[NatsCluster]:
-    c = NatsCluster(tmp_path_factory.mktemp("nats"), {u: secrets.token_hex(8) for u in USERS})
-    c.start()
-    yield c
-    c.stop()
+@pytest.fixture
+def cluster(nats_cluster: NatsCluster) -> NatsCluster:
+    nats_cluster.wait_ready(60)
+    return nats_cluster
 
 
 def bus(cluster: NatsCluster, site: str, user: str, order: list[int] | None = None) -> Bus:
@@ -110,13 +107,14 @@ async def test_a_node_killed_under_a_stream_loses_no_safety_state(
         )
         assert resumed_s < 45  # the goal (≤ 5 s) is benchmarked, not asserted on a shared machine
 
-    # A newcomer on a surviving node still gets the retained safety state, intact.
+    # A newcomer on a surviving node still gets the retained safety state, intact (the arm
+    # commander: a reader of both).
     got: dict[str, object] = {}
 
     async def keep(msg: TwinMode | EStop, params: Mapping[str, str]) -> None:
         got[type(msg).__name__] = msg
 
-    late = bus(cluster, site, "predictor", order=[i for i in range(3) if i != victim])
+    late = bus(cluster, site, "arm_commander", order=[i for i in range(3) if i != victim])
     late.subscribe(TWIN_MODE, keep)  # type: ignore[arg-type]
     late.subscribe(ARM_ESTOP, keep, arm="arm1")  # type: ignore[arg-type]
     async with late:
