@@ -1,90 +1,234 @@
-"""A three-node NATS cluster (MQTT + JetStream, stream_replicas 3) losing one node under a
-10-glove × 50 Hz stream: how long until the stream flows again, how many samples were lost,
-and whether the retained mode and e-stop are intact on the surviving nodes (docs/scaling.md).
+"""A three-node NATS cluster (the shipped nats/ config: MQTT + JetStream, stream_replicas 3, the
+catalogue's permissions) losing one node under a 10-glove × 50 Hz stream: when each service's
+session is back (timeline: kill → session lost → connect attempts → CONNACK → SUBACK → first
+message), how many samples were lost, and whether the retained mode and e-stop are intact.
 
-    .venv/bin/python benchmarks/cluster_failover.py --trials 5
+    .venv/bin/python benchmarks/cluster_failover.py --trials 10
+
+Four clients with the real services' subscriptions, all first on the node that is killed
+(glove_ingest: the session it publishes the stream on, `data_session`; its main session is
+on a survivor): glove_ingest, predictor (samples, estimates: QoS 0), twin_state (samples,
+predictions, arm states; mode, e-stops, replies, the commander's status: QoS 1 in the
+catalogue) and the arm commander's safety session (mode, e-stop; resumed = the retained e-stop
+arrives again). Which JetStream groups the killed node led is read just before the kill.
+`--fault stop` freezes the node (SIGSTOP: a hung host, no TCP reset) instead of killing it.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import os
 import secrets
+import signal
 import sys
 import tempfile
 import time
+import urllib.request
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
-from shared.mqtt import Bus
-from shared.schemas import EStop, GloveSample, HandAngles, TwinMode, now_ns
-from shared.topics import ARM_ESTOP, GLOVE_SAMPLE, TWIN_MODE
+from shared.mqtt import Bus, hold
+from shared.schemas import EStop, GloveSample, HandAngles, Message, TwinMode, now_ns
+from shared.topics import (
+    ARM_ESTOP,
+    ARM_REPLY,
+    ARM_STATE,
+    GLOVE_PREDICTED,
+    GLOVE_SAMPLE,
+    PROBE_ESTIMATE,
+    STATUS,
+    TWIN_MODE,
+)
+from shared.users import SERVICE_USERS
 from tests.natscluster import NatsCluster
 
 HAND = HandAngles(thumb=10, index=20, middle=30, ring=20, little=10, palm_x=5, palm_y=10)
-USERS = ("twin_state", "glove_ingest", "predictor")
+GLOVES = 10
+CLIENTS = ("glove_ingest", "predictor", "twin_state", "arm_safety")
 
 
-def bus(c: NatsCluster, user: str, order: list[int]) -> Bus:
-    s = c.bus_settings("bench").model_copy(update={"brokers": [c.brokers[i] for i in order]})
+@dataclass
+class Watched:
+    name: str
+    bus: Bus
+    first_after: float | None = None  # first stream / retained message after the kill
+    seqs: dict[str, list[int]] = field(default_factory=dict)
+
+
+def leaders(c: NatsCluster, alive: int) -> dict[str, str]:
+    url = f"http://127.0.0.1:{c.nodes[alive].monitor}/jsz?streams=true"
+    with urllib.request.urlopen(url, timeout=5) as r:
+        j = json.load(r)
+    out = {"meta": j.get("meta_cluster", {}).get("leader", "?")}
+    for acc in j.get("account_details", []):
+        for s in acc.get("stream_detail", []):
+            out[s["name"].removeprefix("$MQTT_")] = s.get("cluster", {}).get("leader", "?")
+    return out
+
+
+def client_settings(args: argparse.Namespace) -> dict[str, object]:
+    given = {
+        "connect_timeout_s": args.connect_timeout,
+        "keepalive_s": args.keepalive,
+        "tcp_user_timeout_s": args.tcp_user_timeout,
+        "subscribe_qos_max": args.subscribe_qos_max,
+    }
+    return {k: v for k, v in given.items() if v is not None}
+
+
+def make_bus(c: NatsCluster, user: str, order: list[int], args: argparse.Namespace) -> Bus:
+    s = c.bus_settings("bench", **client_settings(args))
+    s = s.model_copy(update={"brokers": [c.brokers[i] for i in order]})
     return Bus(user, s, username=user, password=c.users[user])
 
 
-async def trial(c: NatsCluster, victim_hint: int) -> tuple[float, int, int, bool]:
-    mode = TwinMode(mode="Digital2Real", version=victim_hint + 1, t_ns=now_ns(), by="admin")
+def after(bus: Bus, t0: float, what: str) -> float | None:
+    return next((t - t0 for t, w, _ in bus.timeline if t >= t0 and w == what), None)
+
+
+def attempts(bus: Bus, t0: float, what: str = "connect") -> int:
+    return sum(1 for t, w, _ in bus.timeline if t >= t0 and w == what)
+
+
+async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, Any]:
+    order = [v, (v + 1) % 3, (v + 2) % 3]
+    pub_order = [(v + 2) % 3, v, (v + 1) % 3]
+    mode = TwinMode(mode="Digital2Real", version=v + 1, t_ns=now_ns(), by="admin")
     stop = EStop(arm="arm1", engaged=True, by="operator", reason="bench", t_ns=now_ns())
-    async with bus(
-        c, "twin_state", [victim_hint, (victim_hint + 1) % 3, (victim_hint + 2) % 3]
-    ) as t:
-        await t.wait_connected(30)
+    async with make_bus(c, "twin_state", order, args) as t:
+        await t.wait_connected(60)
         await t.publish(TWIN_MODE, mode)
         await t.publish(ARM_ESTOP, stop, arm="arm1")
-    sent, arrivals = [0], []
+    t_kill = float("inf")
+    watched = {
+        # Its main session on a survivor, its data session (the stream) on the victim.
+        "glove_ingest": Watched("glove_ingest", make_bus(c, "glove_ingest", pub_order, args)),
+        "predictor": Watched("predictor", make_bus(c, "predictor", order, args)),
+        "twin_state": Watched("twin_state", make_bus(c, "twin_state", order, args)),
+        "arm_safety": Watched("arm_safety", make_bus(c, "arm_commander", order, args)),
+    }
+    retained: dict[str, Message] = {}
 
-    async def on_sample(m: GloveSample, _p: Mapping[str, str]) -> None:
-        arrivals.append(time.monotonic())
+    def on_sample(w: Watched) -> Any:
+        async def handler(m: GloveSample, _p: Mapping[str, str]) -> None:
+            w.seqs.setdefault(m.glove, []).append(m.seq)
+            if w.first_after is None and m.t_sense_ns > kill_ns[0]:
+                w.first_after = time.monotonic() - t_kill
 
-    sub = bus(c, "predictor", [victim_hint, (victim_hint + 1) % 3, (victim_hint + 2) % 3])
-    sub.subscribe(GLOVE_SAMPLE, on_sample, observe=True)
-    pub = bus(c, "glove_ingest", [victim_hint, (victim_hint + 2) % 3, (victim_hint + 1) % 3])
-    async with sub, pub:
-        await asyncio.gather(sub.wait_connected(30), pub.wait_connected(30))
+        return handler
 
-        async def stream() -> None:
-            seq = 0
-            while True:
-                for g in range(10):
-                    s = GloveSample(glove=f"g{g}", seq=seq, t_sense_ns=now_ns(), hand=HAND,
-                                    source="synthetic")  # fmt: skip
-                    if await pub.publish(GLOVE_SAMPLE, s, glove=f"g{g}"):
-                        sent[0] += 1
-                seq += 1
-                await asyncio.sleep(0.02)
+    async def ignore(m: Message, _p: Mapping[str, str]) -> None:
+        pass
 
-        task = asyncio.create_task(stream())
-        await asyncio.sleep(2.0)
-        victim = next(i for i, n in enumerate(c.nodes) if n.mqtt == sub.broker[1])
-        t_kill = time.monotonic()
-        n_before, sent_before = len(arrivals), sent[0]
-        c.kill(victim)
-        while (not arrivals or arrivals[-1] < t_kill + 0.2) and time.monotonic() - t_kill < 90:  # noqa: ASYNC110
-            await asyncio.sleep(0.02)
-        resumed = arrivals[-1] - t_kill if arrivals and arrivals[-1] > t_kill else float("inf")
-        await asyncio.sleep(2.0)
+    async def on_safety(m: Message, _p: Mapping[str, str]) -> None:
+        retained[type(m).__name__] = m
+        w = watched["arm_safety"]
+        if w.first_after is None and time.monotonic() > t_kill and isinstance(m, EStop):
+            w.first_after = time.monotonic() - t_kill
+
+    kill_ns = [2**63]
+    pred, twin, safe = watched["predictor"], watched["twin_state"], watched["arm_safety"]
+    pred.bus.subscribe(GLOVE_SAMPLE, on_sample(pred), observe=True)
+    pred.bus.subscribe(PROBE_ESTIMATE, ignore, link="edge")
+    twin.bus.subscribe(GLOVE_SAMPLE, on_sample(twin), observe=True)
+    for spec in (GLOVE_PREDICTED, ARM_STATE, TWIN_MODE, ARM_REPLY, ARM_ESTOP):
+        twin.bus.subscribe(spec, ignore)  # type: ignore[arg-type]
+    twin.bus.subscribe(STATUS, ignore, service="arm_commander")  # type: ignore[arg-type]
+    safe.bus.subscribe(TWIN_MODE, on_safety)  # type: ignore[arg-type]
+    safe.bus.subscribe(ARM_ESTOP, on_safety, arm="arm1")  # type: ignore[arg-type]
+    tasks = [asyncio.create_task(hold(w.bus)) for w in watched.values()]
+    pub = watched["glove_ingest"].bus
+    sent = [0, 0]  # handed on, refused (no session)
+    await asyncio.gather(*(w.bus.wait_connected(60) for w in watched.values()))
+
+    async def stream() -> None:
+        seq = 0
+        t0 = time.monotonic()
+        while True:
+            for g in range(GLOVES):
+                s = GloveSample(glove=f"g{g}", seq=seq, t_sense_ns=now_ns(), hand=HAND,
+                                source="synthetic")  # fmt: skip
+                sent[0 if await pub.publish(GLOVE_SAMPLE, s, glove=f"g{g}") else 1] += 1
+            seq += 1
+            await asyncio.sleep(max(0.0, t0 + seq * 0.02 - time.monotonic()))
+
+    feeder = asyncio.create_task(stream())
+    await asyncio.sleep(2.0)
+    led = leaders(c, (v + 1) % 3)
+    victim_name = c.nodes[v].name
+    on_victim = [n for n, w in watched.items() if w.bus.broker[1] == c.nodes[v].mqtt]
+    data = pub.data_broker  # where the stream is published (the main session if none)
+    if data is not None and data[1] == c.nodes[v].mqtt:
+        on_victim.append("glove_ingest")
+    sent_before = sent[:]
+    counts_before = {n: sum(len(x) for x in w.seqs.values()) for n, w in watched.items()}
+    kill_ns[0] = now_ns()
+    t_kill = time.monotonic()
+    if args.fault == "kill":
+        c.kill(v)
+    else:
+        proc = c.nodes[v].proc
+        assert proc is not None
+        proc.send_signal(signal.SIGSTOP)
+    end = t_kill + 60
+    ingest_back = "data_connack" if data is not None else "connack"
+    while time.monotonic() < end:
+        if after(pub, t_kill, ingest_back) is not None:
+            watched["glove_ingest"].first_after = after(pub, t_kill, ingest_back)
+        if all(watched[n].first_after is not None for n in on_victim):
+            break
+        await asyncio.sleep(0.02)
+    await asyncio.sleep(2.0)
+    feeder.cancel()
+    await asyncio.sleep(0.5)
+    published = sent[0] - sent_before[0]
+    refused = sent[1] - sent_before[1]
+    received = sum(len(x) for x in pred.seqs.values()) - counts_before["predictor"]
+    row: dict[str, Any] = {
+        "victim": victim_name,
+        "led": [k for k, n in led.items() if n == victim_name],
+        "on_victim": on_victim,
+        "published": published,
+        "refused": refused,
+        "received": received,
+    }
+    for n, w in watched.items():
+        pre = "data_" if n == "glove_ingest" and data is not None else ""
+        row[n] = {
+            "lost": after(w.bus, t_kill, pre + "lost"),
+            "attempts": attempts(w.bus, t_kill, pre + "connect"),
+            "connack": after(w.bus, t_kill, pre + "connack"),
+            "suback": after(w.bus, t_kill, "suback"),
+            "first": w.first_after,
+            "timeline": [
+                (round(t - t_kill, 2), what, detail[:80])
+                for t, what, detail in w.bus.timeline
+                if t >= t_kill - 0.1
+            ],
+        }
+    for task in tasks:
         task.cancel()
-        await asyncio.sleep(0.5)
-        received, published = len(arrivals) - n_before, sent[0] - sent_before
-    got: dict[str, object] = {}
+    await asyncio.gather(*tasks, return_exceptions=True)
+    if args.fault == "stop":
+        proc = c.nodes[v].proc
+        assert proc is not None
+        proc.send_signal(signal.SIGCONT)
+        c.kill(v)
+    # A newcomer on a surviving node reads the retained mode and e-stop.
+    got: dict[str, Message] = {}
 
-    async def keep(m: TwinMode | EStop, _p: Mapping[str, str]) -> None:
+    async def keep(m: Message, _p: Mapping[str, str]) -> None:
         got[type(m).__name__] = m
 
-    late = bus(c, "predictor", [i for i in range(3) if i != victim])
+    late = make_bus(c, "arm_commander", [i for i in range(3) if i != v], args)
     late.subscribe(TWIN_MODE, keep)  # type: ignore[arg-type]
     late.subscribe(ARM_ESTOP, keep, arm="arm1")  # type: ignore[arg-type]
     async with late:
@@ -92,39 +236,85 @@ async def trial(c: NatsCluster, victim_hint: int) -> tuple[float, int, int, bool
         end = time.monotonic() + 20
         while len(got) < 2 and time.monotonic() < end:  # noqa: ASYNC110
             await asyncio.sleep(0.05)
-    intact = got == {"TwinMode": mode, "EStop": stop}
-    if not intact:
+    row["intact"] = got == {"TwinMode": mode, "EStop": stop}
+    if not row["intact"]:
         print(f"retained after the kill: {got}", flush=True)
-    c.restart(victim)
+    c.restart(v)
     c.wait_ready(90)
     await asyncio.sleep(3.0)
-    return resumed, published, received, intact
+    return row
+
+
+def fmt(x: float | None) -> str:
+    return "—" if x is None else f"{x:.2f}"
 
 
 async def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--trials", type=int, default=5)
+    ap.add_argument("--trials", type=int, default=10)
+    # Left out: the cluster's client settings (tests/natscluster.py, docs/scaling.md).
+    ap.add_argument("--connect-timeout", type=float, help="GREENTWIN_MQTT_CONNECT_TIMEOUT_S")
+    ap.add_argument("--keepalive", type=int, help="GREENTWIN_MQTT_KEEPALIVE_S")
+    ap.add_argument("--tcp-user-timeout", type=float, help="GREENTWIN_MQTT_TCP_USER_TIMEOUT_S")
+    ap.add_argument("--subscribe-qos-max", type=int, help="GREENTWIN_MQTT_SUBSCRIBE_QOS_MAX")
+    ap.add_argument("--fault", choices=("kill", "stop"), default="kill")
+    ap.add_argument("--mqtt-extra", default="", help="extra lines for the nodes' mqtt block")
+    ap.add_argument("--keep-logs", type=Path, default=None, help="copy the nodes' logs here")
     args = ap.parse_args()
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start; "
+          f"client settings given {client_settings(args)}, "
+          f"fault {args.fault}, mqtt extra {args.mqtt_extra!r}", flush=True)  # fmt: skip
     rows = []
     with tempfile.TemporaryDirectory() as d:
-        c = NatsCluster(Path(d), {u: secrets.token_hex(8) for u in USERS})
+        users = {u: secrets.token_hex(8) for u in SERVICE_USERS}
+        c = NatsCluster(Path(d), users, mqtt_extra=args.mqtt_extra)
         c.start()
         try:
+            # The MQTT streams exist once a first client has connected.
+            async with make_bus(c, "twin_state", [0, 1, 2], args) as b:
+                await b.wait_connected(60)
             for i in range(args.trials):
-                rows.append(await trial(c, i % 3))
+                row = await trial(c, i % 3, args)
+                rows.append(row)
+                print(json.dumps(row), flush=True)
         finally:
             c.stop()
-    print("\n| trial | stream resumed after (s) | published after the kill | received | "
-          "lost | mode + e-stop intact |")  # fmt: skip
-    print("|---|---|---|---|---|---|")
-    for i, (resumed, pub, rec, ok) in enumerate(rows, 1):
-        print(
-            f"| {i} | {resumed:.1f} | {pub} | {rec} | {max(0, pub - rec)} | "
-            f"{'yes' if ok else 'NO'} |"
-        )
-    res = [r[0] for r in rows]
-    print(f"\nresume p50 {np.median(res):.1f} s, max {max(res):.1f} s (goal ≤ 5 s); "
+            if args.keep_logs:
+                args.keep_logs.mkdir(parents=True, exist_ok=True)
+                for n in c.nodes:
+                    log = Path(d) / f"{n.name}.log"
+                    if log.exists():
+                        (args.keep_logs / log.name).write_bytes(log.read_bytes())
+    print(
+        "\nseconds after the kill: CONNACK / SUBACK / first message (the arm commander's: its "
+        "retained e-stop again); ‘—’: its session was on a survivor and never dropped\n"
+    )
+    print("| trial | killed node led | glove_ingest | predictor | twin_state | arm safety | "
+          "published | lost | mode + e-stop intact |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
+    resumed = []
+    for i, r in enumerate(rows, 1):
+        cells = []
+        for n in CLIENTS:
+            x = r[n]
+            cells.append(f"{fmt(x['connack'])} / {fmt(x['suback'])} / {fmt(x['first'])}"
+                         + (f" ({x['attempts']} tries)" if x["attempts"] > 1 else ""))  # fmt: skip
+        # A session that never dropped resumed at once; one that dropped and never came back
+        # within the minute counts as never.
+        firsts = [
+            0.0 if r[n]["lost"] is None else r[n]["first"] if r[n]["first"] is not None
+            else float("inf") for n in CLIENTS
+        ]  # fmt: skip
+        resumed.append(max(firsts))
+        lost = max(0, r["published"] - r["received"])
+        print(f"| {i} | {', '.join(r['led']) or '—'} | {' | '.join(cells)} | "
+              f"{r['published']} (+{r['refused']} refused) | {lost} | "
+              f"{'yes' if r['intact'] else 'NO'} |")  # fmt: skip
+    res = np.array(resumed)
+    p50, p90 = np.percentile(res, 50), np.percentile(res, 90)
+    intact = sum(r["intact"] for r in rows)
+    print(f"\nall four resumed: p50 {p50:.2f} s, p90 {p90:.2f} s, max {res.max():.2f} s "
+          f"(goal ≤ 5 s); intact {intact}/{len(rows)}; "
           f"load average at the end {os.getloadavg()[0]:.1f}")  # fmt: skip
 
 

@@ -23,7 +23,9 @@ import os
 import random
 import secrets
 import socket
-from collections.abc import Awaitable, Callable, Mapping
+import time
+from collections import deque
+from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Generic, Literal, Self, TypeVar, cast
@@ -49,6 +51,8 @@ Hook = Callable[[], Awaitable[None]]
 # CONNACK reason codes after which retrying cannot help (MQTT 3.1.1: 4, 5; MQTT 5: 0x86..0x8C).
 _REFUSED = {4, 5, 134, 135, 138, 140}
 _NODELAY = (socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+# How long a QoS 0 publish waits for its socket (it is never acknowledged).
+_QOS0_WRITE_WAIT_S = 0.5
 # Where a topic matches several subscriptions, the most urgent lane takes it.
 _LANE_ORDER: dict[Lane, int] = {"safety": 0, "control": 1, "stream": 2, "data": 3}
 
@@ -71,8 +75,10 @@ class Bus:
 
     The status topic is `status/{identity}/{instance}`: `identity` is the broker user name
     (else the service name), which the ACL ties to the credential; `instance` tells processes
-    of one service apart (shards). `client_id` is random per process and published nowhere, so
-    no client can take over another's session by reusing its id.
+    of one service apart (shards). `client_id` is random and published nowhere, so no client
+    can take over another's session by reusing its id; unless one is given, every session
+    attempt draws a new one (a clustered broker may still be finishing an attempt given up on,
+    and would hold or refuse a second one with the same id).
     """
 
     def __init__(
@@ -91,6 +97,7 @@ class Bus:
         self.settings = settings
         self.site = settings.site
         self.identity = username or service
+        self._fixed_client_id = client_id
         self.client_id = client_id or unique_client_id(service)
         self._username = username
         self._password = password
@@ -111,11 +118,23 @@ class Bus:
         self.inbox: Inbox | None = None
         self._addresses = settings.addresses()
         self._at = 0  # which of the addresses the next session tries
+        # (monotonic s, event, detail) of the last sessions: connect, connack, suback,
+        # first_message, lost — where a failover's time goes (benchmarks/cluster_failover.py).
+        self.timeline: deque[tuple[float, str, str]] = deque(maxlen=128)
+        self._first_pending = False
+        self._data_client: aiomqtt.Client | None = None
+        self._data_task: asyncio.Task[None] | None = None
 
     @property
     def broker(self) -> tuple[str, int]:
         """The broker this bus is (or will next be) connected to."""
         return self._addresses[self._at]
+
+    @property
+    def data_broker(self) -> tuple[str, int] | None:
+        """Where the data publish session is connected (`data_session`), else None."""
+        client = self._data_client
+        return None if client is None else (client._hostname, client._port)
 
     # -- registration -------------------------------------------------------------------
     def subscribe(
@@ -190,9 +209,20 @@ class Bus:
         if client is None or not self.connected.is_set():
             metrics.DROPPED.labels(self.service, spec.name, "disconnected").inc()
             return False
+        if spec.qos == 0 and not spec.retain and self._data_client is not None:
+            client = self._data_client  # never behind a publish the broker stores first
         props = _props(spec.expiry_s) if self.settings.protocol == "5" else None
         try:
-            await client.publish(topic, data, qos=spec.qos, retain=spec.retain, properties=props)
+            await client.publish(
+                topic,
+                data,
+                qos=spec.qos,
+                retain=spec.retain,
+                properties=props,
+                # QoS 0 waits only for the socket: one that takes longer is congested or dead
+                # (a broker SIGKILLed under a stream), and a 50 Hz stream must not stall on it.
+                timeout=self.settings.timeout_s if spec.qos else _QOS0_WRITE_WAIT_S,
+            )
         except aiomqtt.MqttError as exc:
             metrics.DROPPED.labels(self.service, spec.name, "publish_failed").inc()
             self._sampled(logging.WARNING, "publish_failed", spec.name, topic=topic, error=str(exc))
@@ -214,6 +244,8 @@ class Bus:
         self._owner = asyncio.current_task()
         self._task = asyncio.create_task(self._run(), name=f"{self.service}.mqtt")
         self._task.add_done_callback(self._on_run_done)
+        if self.settings.data_session:
+            self._data_task = asyncio.create_task(self._run_data(), name=f"{self.service}.pub")
         return self
 
     async def __aexit__(
@@ -224,6 +256,10 @@ class Bus:
     ) -> None:
         task = self._task
         assert task is not None
+        data_task = self._data_task
+        if data_task is not None:
+            data_task.cancel()
+            await asyncio.wait({data_task}, timeout=2.0)
         while not task.done():
             # Again if need be: Python 3.11's wait_for can swallow a cancel (see below).
             task.cancel()
@@ -256,9 +292,11 @@ class Bus:
             try:
                 await self._session()
             except aiomqtt.MqttCodeError as exc:
+                self._mark("lost", str(exc))
                 self._check_refused(exc)
                 event(log, logging.WARNING, "mqtt_session_lost", error=str(exc))
             except aiomqtt.MqttError as exc:
+                self._mark("lost", str(exc))
                 event(log, logging.WARNING, "mqtt_session_lost", error=str(exc))
             finally:
                 self._client = None
@@ -317,49 +355,96 @@ class Bus:
         if reason != "superseded":  # latest-wins is the design, not an event
             self._sampled(logging.WARNING, "message_dropped", name, reason, topic=topic)
 
-    async def _session(self) -> None:
+    def _mark(self, what: str, detail: str = "") -> None:
+        self.timeline.append((time.monotonic(), what, detail))
+
+    def _socket_options(self) -> list[tuple[int, int, int]]:
+        """No Nagle; TCP keepalive after keepalive_s idle and a user timeout, so a broker
+        that vanished without a reset (a dead host, a cut link) is noticed in seconds."""
         s = self.settings
-        host, port = self.broker
-        inbox = self._new_inbox()
+        opts = [_NODELAY, (socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)]
+        for name, value in (
+            ("TCP_KEEPIDLE", s.keepalive_s),
+            ("TCP_KEEPINTVL", max(1, s.keepalive_s // 3)),
+            ("TCP_KEEPCNT", 3),
+            ("TCP_USER_TIMEOUT", int(s.tcp_user_timeout_s * 1000)),
+        ):
+            option = getattr(socket, name, None)  # Linux; not every platform has them all
+            if option is not None and value > 0:
+                opts.append((socket.IPPROTO_TCP, option, value))
+        return opts
+
+    def _new_client(
+        self,
+        host: str,
+        port: int,
+        client_id: str,
+        will: aiomqtt.Will | None,
+        inbox: Inbox | None,
+    ) -> aiomqtt.Client:
+        s = self.settings
         client = aiomqtt.Client(
             host,
             port,
             username=self._username,
             password=self._password,
-            identifier=self.client_id,
+            identifier=client_id,
             protocol=aiomqtt.ProtocolVersion.V5
             if s.protocol == "5"
             else aiomqtt.ProtocolVersion.V311,
-            will=aiomqtt.Will(
-                STATUS.topic(self.site, service=self.identity, instance=self.instance),
-                self._status("offline").to_json(),
-                qos=STATUS.qos,
-                retain=True,
-            ),
+            will=will,
             keepalive=s.keepalive_s,
-            timeout=s.timeout_s,
-            socket_options=[_NODELAY],
+            # aiomqtt's default timeout bounds the CONNACK (and our one SUBSCRIBE); publishes
+            # pass their own (timeout_s), so a short connect timeout for fast failover does
+            # not shorten the wait for a QoS 1 acknowledgement.
+            timeout=s.connect_timeout_s,
+            socket_options=self._socket_options(),
             tls_params=aiomqtt.TLSParameters(ca_certs=str(s.ca_file) if s.ca_file else None)
             if s.tls
             else None,
             # aiomqtt builds its queue with this; ours is bounded and prioritized.
-            queue_type=cast("type[asyncio.Queue[aiomqtt.Message]]", lambda maxsize=0: inbox),
+            queue_type=None
+            if inbox is None
+            else cast("type[asyncio.Queue[aiomqtt.Message]]", lambda maxsize=0: inbox),
             max_queued_outgoing_messages=s.publish_inflight_max * 4,
         )
-        async with client:
+        client._client.connect_timeout = s.connect_timeout_s  # the TCP connect
+        return client
+
+    async def _session(self) -> None:
+        host, port = self.broker
+        inbox = self._new_inbox()
+        if self._fixed_client_id is None and self.timeline:
+            self.client_id = unique_client_id(self.service)
+        will = aiomqtt.Will(
+            STATUS.topic(self.site, service=self.identity, instance=self.instance),
+            self._status("offline").to_json(),
+            qos=STATUS.qos,
+            retain=True,
+        )
+        client = self._new_client(host, port, self.client_id, will, inbox)
+        self._mark("connect", f"{host}:{port}")
+        async with _entered(client):
+            self._mark("connack", f"{host}:{port}")
             self._client = client
             self.inbox = inbox
             if self.sessions:
                 metrics.RECONNECTS.labels(self.service).inc()
             self.sessions += 1
-            filters = list(dict.fromkeys((x.filter, x.spec.qos) for x in self._subs))
+            filters = list(dict.fromkeys((x.filter, self._sub_qos(x.spec)) for x in self._subs))
             if filters:
                 _check_granted(filters, await client.subscribe(filters))
+                self._mark("suback", f"{len(filters)} filters")
+            self._first_pending = True
             self.connected.set()
             metrics.CONNECTED.labels(self.service).set(1)
-            await self.publish(
+            # Not awaited: at QoS 1 a cluster node electing its JetStream leaders may take
+            # seconds to acknowledge, and the messages already flowing must not wait for it.
+            self.publish_soon(
                 STATUS, self._status("online"), service=self.identity, instance=self.instance
             )
+            if self._gave_up_on_attempts():
+                self._spawn(self._say_online_again(client))
             event(
                 log,
                 logging.INFO,
@@ -388,6 +473,66 @@ class Bus:
                 await asyncio.shield(self._say_offline(client))
                 raise asyncio.CancelledError from None
 
+    async def _run_data(self) -> None:
+        """The data publish session (`data_session`): QoS 0, not retained messages only, no
+        subscriptions, no will. A broker that stores retained and QoS 1 messages before it
+        reads on (nats-server: a JetStream write, seconds while a killed node's leaders are
+        re-elected) would otherwise hold a glove's samples behind the service's own status.
+        It starts one broker after the main session's, so one node lost takes one of them."""
+        n = len(self._addresses)
+        at = (self._at + 1) % n
+        attempt = 0
+        while True:
+            host, port = self._addresses[at]
+            client = self._new_client(host, port, unique_client_id(self.service), None, None)
+            self._mark("data_connect", f"{host}:{port}")
+            try:
+                async with _entered(client):
+                    self._mark("data_connack", f"{host}:{port}")
+                    self._data_client = client
+                    attempt = 0
+                    async for _ in client.messages:  # none; raises when the session drops
+                        pass
+            except aiomqtt.MqttCodeError as exc:
+                self._mark("data_lost", str(exc))
+                rc = getattr(exc.rc, "value", exc.rc)
+                if rc in _REFUSED:
+                    event(log, logging.ERROR, "mqtt_data_session_refused", error=str(exc))
+                    return  # the main session carries everything
+            except aiomqtt.MqttError as exc:
+                self._mark("data_lost", str(exc))
+            finally:
+                self._data_client = None
+            at = (at + 1) % n
+            if at == (self._at + 1) % n:
+                attempt += 1
+            delay = random.uniform(
+                0, min(self.settings.backoff_cap_s, self.settings.backoff_base_s * 1.5**attempt)
+            )
+            await asyncio.sleep(delay if attempt else self.settings.backoff_base_s / 5)
+
+    def _sub_qos(self, spec: TopicSpec[Any]) -> int:
+        return min(spec.qos, self.settings.subscribe_qos_max)
+
+    def _gave_up_on_attempts(self) -> bool:
+        """Whether a connect attempt since the last working session timed out."""
+        for _, what, detail in reversed(self.timeline):
+            if what == "first_message":
+                return False
+            if what == "lost" and "timed out" in detail:
+                return True
+        return False
+
+    async def _say_online_again(self, client: aiomqtt.Client) -> None:
+        """A broker may finish a CONNECT that we gave up on and, finding the socket closed,
+        fire its will (`offline`, retained) after our `online`: say it again once that
+        window has passed. Receivers also ignore a status older than one they have."""
+        await asyncio.sleep(self.settings.connect_timeout_s + 5.0)
+        if self._client is client and self.connected.is_set():
+            await self.publish(
+                STATUS, self._status("online"), service=self.identity, instance=self.instance
+            )
+
     async def _drain_data(self, inbox: Inbox) -> None:
         while True:
             message = await inbox.get_data()
@@ -395,12 +540,19 @@ class Bus:
             _raise_if_cancelling()
 
     async def _subscribe_late(self, client: aiomqtt.Client, topic_filter: str, qos: int) -> None:
+        qos = min(qos, self.settings.subscribe_qos_max)
         with contextlib.suppress(aiomqtt.MqttError):
-            await client.subscribe(topic_filter, qos=qos)
+            granted = await client.subscribe(topic_filter, qos=qos, timeout=self.settings.timeout_s)
+            try:
+                _check_granted([(topic_filter, qos)], granted)
+            except aiomqtt.MqttError as exc:
+                # Deaf to this filter until the next session: say so (a node electing its
+                # leaders, or a permission the broker does not give this user).
+                event(log, logging.WARNING, "mqtt_subscription_refused", error=str(exc))
 
     async def _unsubscribe_late(self, client: aiomqtt.Client, topic_filter: str) -> None:
         with contextlib.suppress(aiomqtt.MqttError):
-            await client.unsubscribe(topic_filter)
+            await client.unsubscribe(topic_filter, timeout=self.settings.timeout_s)
 
     async def _say_offline(self, client: aiomqtt.Client) -> None:
         with contextlib.suppress(aiomqtt.MqttError):
@@ -428,6 +580,9 @@ class Bus:
             raise AuthRefused(self.service, self.broker[0], self.broker[1], str(exc))
 
     async def _dispatch(self, topic: str, message: aiomqtt.Message) -> None:
+        if self._first_pending:
+            self._first_pending = False
+            self._mark("first_message", topic)
         raw = message.payload
         data = raw if isinstance(raw, bytes | bytearray) else str(raw).encode()
         for sub in self._subs:
@@ -511,6 +666,24 @@ class Bus:
         if not isinstance(sock, socket.socket):
             return False
         return bool(sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+
+
+@contextlib.asynccontextmanager
+async def _entered(client: aiomqtt.Client) -> AsyncIterator[aiomqtt.Client]:
+    """`async with client`, except that a connect that fails or times out also closes its
+    socket (aiomqtt leaves it open, with its reader on the loop, when the CONNACK is late)."""
+    try:
+        await client.__aenter__()
+    except BaseException:
+        with contextlib.suppress(Exception):
+            client._client._sock_close()
+        raise
+    try:
+        yield client
+    except BaseException as exc:
+        await client.__aexit__(type(exc), exc, exc.__traceback__)
+        raise
+    await client.__aexit__(None, None, None)
 
 
 def _raise_if_cancelling() -> None:

@@ -53,6 +53,7 @@ class GlovePartition:
         self.gloves: set[str] = set()
         self.live: set[int] = {index}
         self.owned: dict[str, str] = {}  # glove → its subscription filter
+        self._said: dict[int, int] = {}  # peer shard → t_ns of the newest status taken
 
     def register(self) -> None:
         self.bus.subscribe(GLOVE_ONLINE, self._on_glove)
@@ -72,6 +73,9 @@ class GlovePartition:
         i = int(m.group(1))
         if i == self.index:
             return  # ourselves: always live while we run
+        if msg.t_ns < self._said.get(i, 0):
+            return  # older than what the peer last said (a late will of an abandoned connect)
+        self._said[i] = msg.t_ns
         (self.live.add if msg.state == "online" else self.live.discard)(i)
         self.rebalance()
 

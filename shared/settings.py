@@ -39,7 +39,31 @@ class BusSettings(BaseSettings):
         15, description="MQTT keepalive; the broker fires the last will after 1.5× this"
     )
     timeout_s: Annotated[float, Field(gt=0, le=120)] = Field(
-        5.0, description="connect and acknowledgement timeout"
+        5.0, description="how long a QoS 1 publish (or a later subscription) awaits its ack"
+    )
+    connect_timeout_s: Annotated[float, Field(gt=0, le=120)] = Field(
+        5.0,
+        description="TCP connect + CONNACK + SUBACK of a new session; past it the next broker "
+        "is tried (a cluster node still electing its JetStream leaders answers late or never)",
+    )
+    tcp_user_timeout_s: Annotated[float, Field(ge=0, le=600)] = Field(
+        20.0,
+        description="a connection whose sent data stays unacknowledged this long is dropped "
+        "(TCP_USER_TIMEOUT; with TCP keepalive after keepalive_s idle, a peer that vanished "
+        "without a reset is noticed in seconds, not minutes); 0 = the system's default",
+    )
+    subscribe_qos_max: Annotated[int, Field(ge=0, le=2)] = Field(
+        2,
+        description="subscribe at most at this QoS (else the catalogue's); 0 on the NATS "
+        "cluster: there a QoS 1 subscription is a JetStream consumer, created through the "
+        "cluster's leaders on every connect and fed through JetStream, while QoS 0 is "
+        "delivered on the core path (docs/scaling.md)",
+    )
+    data_session: bool = Field(
+        False,
+        description="publish QoS 0, not retained messages (samples, predictions) on a second "
+        "session of their own, so they never wait behind a retained or QoS 1 publish that the "
+        "broker stores first (NATS: a JetStream write, seconds while leaders are re-elected)",
     )
     backoff_base_s: Annotated[float, Field(gt=0, le=60)] = Field(
         0.5, description="reconnect backoff: uniform(0, min(cap, base·1.5ⁿ))"

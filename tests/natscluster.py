@@ -11,6 +11,7 @@ writes).
 from __future__ import annotations
 
 import re
+import secrets
 import shutil
 import signal
 import socket
@@ -54,6 +55,7 @@ class NatsCluster:
 
     root: Path
     users: dict[str, str]
+    mqtt_extra: str = ""  # lines added to every node's mqtt block (benchmarks try settings)
     nodes: list[NatsNode] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -81,6 +83,10 @@ class NatsCluster:
             conf = template
             for key, value in fields.items():
                 conf = conf.replace(f"@{key}@", value)
+            if self.mqtt_extra:
+                conf = conf.replace(
+                    "  stream_replicas: 3\n", f"  stream_replicas: 3\n  {self.mqtt_extra}\n"
+                )
             assert not re.search(r"@[A-Z_]+@", conf), "a field of nats/node.conf.in is unset"
             n.conf = folder / "node.conf"
             n.conf.write_text(conf)
@@ -93,16 +99,23 @@ class NatsCluster:
         return [f"127.0.0.1:{n.mqtt}" for n in self.nodes]
 
     def bus_settings(self, site: str, **overrides: object) -> BusSettings:
-        return BusSettings(
-            brokers=self.brokers,
-            site=site,
-            protocol="3.1.1",  # NATS's MQTT is 3.1.1: no message expiry
-            backoff_base_s=0.2,
-            backoff_cap_s=1.0,
-            keepalive_s=5,
-            timeout_s=5.0,
-            **overrides,  # type: ignore[arg-type]
-        )
+        fields: dict[str, object] = {
+            "brokers": self.brokers,
+            "site": site,
+            "protocol": "3.1.1",  # NATS's MQTT is 3.1.1: no message expiry
+            "backoff_base_s": 0.2,
+            "backoff_cap_s": 1.0,
+            "keepalive_s": 5,
+            "timeout_s": 5.0,
+            # A connect attempt past 2 s is a node still electing its JetStream leaders: try
+            # the next; subscriptions at QoS 0 need no JetStream consumer; the data is
+            # published on a session of its own, never behind a JetStream write
+            # (docs/scaling.md).
+            "connect_timeout_s": 2.0,
+            "subscribe_qos_max": 0,
+            "data_session": True,
+        }
+        return BusSettings(**{**fields, **overrides})  # type: ignore[arg-type]
 
     def _spawn(self, n: NatsNode) -> None:
         assert NATS is not None
@@ -130,6 +143,14 @@ class NatsCluster:
                     pass
                 if time.monotonic() > end:
                     raise TimeoutError(f"NATS node {n.name} not ready: {self.log_tail(n)}")
+                time.sleep(0.2)
+            # A node builds its MQTT state (the session manager: lookups of the MQTT streams,
+            # its own consumer of retained messages) on its first MQTT connection. Done now,
+            # not when clients fail over to it while a killed node's leaders are re-elected.
+            user, password = next(iter(self.users.items()))
+            while not mqtt_session_ok("127.0.0.1", n.mqtt, user, password):
+                if time.monotonic() > end:
+                    raise TimeoutError(f"NATS node {n.name}: no MQTT session: {self.log_tail(n)}")
                 time.sleep(0.2)
 
     def kill(self, i: int) -> None:
@@ -161,3 +182,24 @@ class NatsCluster:
             if path.exists()
             else ""
         )
+
+
+def mqtt_session_ok(host: str, port: int, user: str, password: str, timeout: float = 5.0) -> bool:
+    """One MQTT 3.1.1 CONNECT (clean session) answered by an accepting CONNACK."""
+
+    def field(b: bytes) -> bytes:
+        return len(b).to_bytes(2, "big") + b
+
+    body = field(b"MQTT") + bytes([4, 0xC2]) + (10).to_bytes(2, "big")
+    body += field(f"ready-{secrets.token_hex(6)}".encode()) + field(user.encode())
+    body += field(password.encode())
+    assert len(body) < 128
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as s:
+            s.settimeout(timeout)
+            s.sendall(bytes([0x10, len(body)]) + body)
+            ack = s.recv(4)
+            s.sendall(b"\xe0\x00")  # DISCONNECT
+    except OSError:
+        return False
+    return len(ack) == 4 and ack[0] == 0x20 and ack[3] == 0

@@ -80,6 +80,7 @@ class TwinService:
             max_arms=settings.max_arms,
         )
         self._estops: dict[str, EStop] = {}  # the newest e-stop message per arm
+        self._status_said: dict[str, int] = {}  # commander instance → t_ns of its newest status
         self._log_sample = LogSampler()
         self.hub = Hub(settings.ws_send_timeout_s, settings.state_rate_hz)
         self.ready = asyncio.Event()  # the mode is known (retained or our own)
@@ -179,6 +180,12 @@ class TwinService:
             self._estops[msg.arm] = msg
 
     async def _on_status(self, msg: ServiceStatus, params: Mapping[str, str]) -> None:
+        key = params["instance"]
+        if msg.t_ns < self._status_said.get(key, 0):
+            return  # older than what it last said (a late will of an abandoned connect)
+        if len(self._status_said) >= 256:
+            self._status_said.clear()  # instance names come from the broker: bound them
+        self._status_said[key] = msg.t_ns
         if msg.state == "offline" and self.model.on_commander_offline():
             event(log, logging.WARNING, "arm_commander_offline", instance=params["instance"])
             self.changed()
