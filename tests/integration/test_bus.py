@@ -254,3 +254,77 @@ async def test_status_online_then_last_will_offline(
         if child.returncode is None:
             child.kill()
         await child.wait()
+
+
+async def test_data_session_carries_qos0_and_the_main_session_the_rest(
+    mosquitto: MosquittoBroker, make_bus: BusFactory, site: str
+) -> None:
+    samples = Inbox()
+    statuses: list[ServiceStatus] = []
+
+    async def on_status(msg: ServiceStatus, params: Mapping[str, str]) -> None:
+        statuses.append(msg)
+
+    def setup(b: Bus) -> None:
+        b.subscribe(GLOVE_SAMPLE, samples, observe=True)
+        b.subscribe(STATUS, on_status, service="glove_ingest")
+
+    await make_bus("sub", setup=setup)
+    settings = bus_settings(mosquitto, site).model_copy(update={"data_session": True})
+    pub = Bus(
+        "pub", settings, username="glove_ingest", password=mosquitto.passwords["glove_ingest"]
+    )
+    async with pub:
+        await pub.wait_connected(5)
+        async with asyncio.timeout(5):
+            while pub.data_broker is None:
+                await asyncio.sleep(0.01)
+        assert pub.data_broker == (mosquitto.host, mosquitto.port)
+        data_client = pub._data_client
+        for i in range(5):
+            assert await pub.publish(GLOVE_SAMPLE, sample(i), glove="g1")
+        await samples.wait(5)
+        assert [m.seq for m, _ in samples.items] == list(range(5))
+        async with asyncio.timeout(5):
+            while not any(s.state == "online" for s in statuses):
+                await asyncio.sleep(0.01)  # the status (retained, QoS 1): the main session
+        assert pub._client is not data_client
+        assert value(metrics.PUBLISHED, service="pub", topic="glove_sample") >= 5
+
+
+async def test_a_broker_that_never_answers_is_given_up_on_and_the_next_one_used(
+    mosquitto: MosquittoBroker, site: str
+) -> None:
+    """A node that accepts TCP but sends no CONNACK (one still electing its leaders): after
+    connect_timeout_s the next broker is tried, the dead attempt's socket is closed, and the
+    next attempt carries a new client id."""
+    import socket
+
+    silent = socket.socket()
+    silent.bind(("127.0.0.1", 0))
+    silent.listen(4)
+    host, port = silent.getsockname()
+    settings = bus_settings(mosquitto, site).model_copy(
+        update={
+            "brokers": [f"{host}:{port}", f"{mosquitto.host}:{mosquitto.port}"],
+            "connect_timeout_s": 0.5,
+        }
+    )
+    bus = Bus("giveup", settings, username="predictor", password=mosquitto.passwords["predictor"])
+    first_id = bus.client_id
+    try:
+        async with bus:
+            await bus.wait_connected(10)
+            assert bus.broker == (mosquitto.host, mosquitto.port)
+            assert bus.client_id != first_id
+            lost = [d for _, w, d in bus.timeline if w == "lost"]
+            assert lost and "timed out" in lost[0]
+            conn, _ = silent.accept()
+            conn.settimeout(5)
+            data = b""
+            while chunk := conn.recv(4096):  # the CONNECT, then EOF: the socket was closed
+                data += chunk
+            assert data[:1] == b"\x10"
+            conn.close()
+    finally:
+        silent.close()
