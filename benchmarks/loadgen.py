@@ -63,7 +63,9 @@ def connect(host: str, port: int, user: str, password: str) -> socket.socket:
     s = socket.create_connection((host, port), timeout=10)
     s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     s.sendall(b"\x10" + _varint(len(body)) + body)
-    ack = s.recv(4)
+    ack = b""
+    while len(ack) < 4 and (chunk := s.recv(4 - len(ack))):
+        ack += chunk
     if len(ack) != 4 or ack[0] != 0x20 or ack[3] != 0:
         raise ConnectionError(f"CONNACK {ack!r}")
     s.settimeout(None)
@@ -113,6 +115,12 @@ class Templates:
 def run_publish(args: argparse.Namespace) -> None:
     tpl = Templates()
     sock = connect(args.host, args.port, args.user, args.password)
+    # Predictions come from the predictor's user (the broker's ACL): a connection of their own.
+    psock = (
+        connect(args.host, args.port, "predictor", args.predictor_password)
+        if args.predictions
+        else None
+    )
     gloves = [f"{args.prefix}{i:03d}" for i in range(args.gloves)]
     site = args.site.encode()
     sample_topics = [b"greentwin/" + site + b"/glove/" + g.encode() + b"/sample" for g in gloves]
@@ -146,24 +154,29 @@ def run_publish(args: argparse.Namespace) -> None:
         worst_late = max(worst_late, time.monotonic() - due)
         stamp = time.time_ns()
         buf = bytearray()
+        pbuf = bytearray()
         for i, g in enumerate(gloves):
             parts = tpl.samples[(tick + i * shift) % n_rows]
             gb = g.encode()
             buf += publish_packet(sample_topics[i], tpl.fill(parts, gb, tick, stamp))
-            if args.predictions:
+            if psock is not None:
                 pp = tpl.predictions[(tick + i * shift) % n_rows]
-                buf += publish_packet(pred_topics[i], tpl.fill(pp, gb, tick, stamp))
+                pbuf += publish_packet(pred_topics[i], tpl.fill(pp, gb, tick, stamp))
         for _ in range(int(args.flood * period)):
             parts = tpl.samples[flood_seq % n_rows]
             payload = tpl.fill(parts, gloves[0].encode(), flood_seq, stamp)
             buf += publish_packet(flood_topic, payload)
             flood_seq += 1
         sock.sendall(buf)
+        if psock is not None:
+            psock.sendall(pbuf)
         sent += len(gloves)
         tick += 1
     elapsed = time.monotonic() - t0
-    sock.sendall(b"\xe0\x00")
-    sock.close()
+    for s_ in (sock, psock):
+        if s_ is not None:
+            s_.sendall(b"\xe0\x00")
+            s_.close()
     print(
         json.dumps(
             {
@@ -262,7 +275,14 @@ def run_measure(args: argparse.Namespace) -> None:
                         gaps += seq - last - 1
                     per_glove_seq[topic] = seq
         buf = buf[pos:]
-    out: dict[str, object] = {"cpu_pct": 100 * (cpu_s() - cpu0) / args.seconds, "gaps": gaps}
+    window = (time.time_ns() - warm_until) / 1e9
+    out: dict[str, object] = {
+        "cpu_pct": 100 * (cpu_s() - cpu0) / args.seconds,
+        "gaps": gaps,
+        "window_s": window,
+    }
+    for k, n in counts.items():
+        out[k] = {"n": n}
     for k, xs in ages.items():
         a = np.array(xs)
         out[k] = {
@@ -290,7 +310,8 @@ def main() -> None:
     pub.add_argument("--prefix", default="g")
     pub.add_argument("--rate", type=float, default=50.0)
     pub.add_argument("--seconds", type=float, default=10.0)
-    pub.add_argument("--predictions", action="store_true")
+    pub.add_argument("--predictions", action="store_true", help="and one prediction per sample")
+    pub.add_argument("--predictor-password", default="", help="for --predictions")
     pub.add_argument("--flood", type=float, default=0.0, help="extra samples/s on glove 0")
     pub.add_argument("--announce", action="store_true", help="retained glove/{g}/online first")
     pub.add_argument("--settle", type=float, default=1.0, help="seconds after announcing")

@@ -159,8 +159,13 @@ async def wait_metrics(procs: list[Proc], timeout: float = 60.0) -> None:
 async def loadgen(broker: MosquittoBroker, *args: str) -> dict[str, Any]:
     cmd = [sys.executable, LOADGEN, "publish", broker.host, str(broker.port), "glove_ingest"]
     cmd += [broker.passwords["glove_ingest"], SITE, *args]
-    proc = await asyncio.create_subprocess_exec(*cmd, stdout=asyncio.subprocess.PIPE, cwd=ROOT)
-    out, _ = await proc.communicate()
+    cmd += ["--predictor-password", broker.passwords["predictor"]]
+    proc = await asyncio.create_subprocess_exec(
+        *cmd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, cwd=ROOT
+    )
+    out, err = await proc.communicate()
+    if proc.returncode:
+        raise RuntimeError(f"loadgen failed: {err.decode()[-2000:]}")
     return dict(json.loads(out.decode().strip().splitlines()[-1]))
 
 
@@ -223,7 +228,9 @@ async def measured(
     last `seconds`; CPU is taken over the measured window."""
     run = Run(load=(os.getloadavg()[0], 0.0))
     broker_pid = s.broker.proc.pid if s.broker.proc else None
-    async with Measure(s.broker, [topic(k) for k in kinds], warmup + seconds + 1.0, warmup) as m:
+    # Without kinds, nothing is measured (a filter nobody publishes keeps the code one path).
+    filters = [topic(k) for k in kinds] or [f"greentwin/{SITE}/nothing"]
+    async with Measure(s.broker, filters, warmup + seconds, warmup) as m:
         gen = (
             asyncio.create_task(loadgen(s.broker, *gen_args, "--seconds", str(warmup + seconds)))
             if gen_args is not None
@@ -245,13 +252,30 @@ async def measured(
     return run
 
 
-def age(got: dict[str, Any], kind: str) -> tuple[int, float, float]:
+def age(got: dict[str, Any], kind: str) -> tuple[float, float, float]:
+    """Arrivals per second over the measured window, and the age's p50 and p99 (ms)."""
     x = got.get(kind) or {}
-    return (
-        int(x.get("n", 0)),
-        float(x.get("p50_ms", float("nan"))),
-        float(x.get("p99_ms", float("nan"))),
-    )
+    rate = int(x.get("n", 0)) / max(float(got.get("window_s", 1.0)), 1e-9)
+    return rate, float(x.get("p50_ms", float("nan"))), float(x.get("p99_ms", float("nan")))
+
+
+def hist_pct(text: str, name: str, q: float, **labels: str) -> float:
+    """A percentile (ms) of a Prometheus histogram: the upper bound of its bucket."""
+    buckets: list[tuple[float, float]] = []
+    for line in text.splitlines():
+        if line.startswith(name + "_bucket{") and all(
+            f'{k}="{v}"' in line for k, v in labels.items()
+        ):
+            le = re.search(r'le="([^"]+)"', line)
+            if le:
+                bound = float("inf") if le.group(1) == "+Inf" else float(le.group(1))
+                buckets.append((bound, float(line.rsplit(" ", 1)[1])))
+    buckets.sort()
+    total = buckets[-1][1] if buckets else 0.0
+    for bound, count in buckets:
+        if total and count >= q / 100 * total:
+            return bound * 1e3
+    return float("nan")
 
 
 def drops(run: Run, name: str) -> tuple[int, int]:
@@ -279,12 +303,11 @@ async def bench_ingest(gloves: int, seconds: float) -> list[str]:
         )
         await wait_metrics([p])
         run = await measured(s, ["sample"], seconds, None)
-    n, p50, p99 = age(run.got, "sample")
-    hz = n / seconds / gloves
+    rate, p50, p99 = age(run.got, "sample")
     return [
         "glove_ingest",
         f"{gloves} gloves replayed (due at 50 Hz)",
-        f"{hz:.1f} Hz/glove ({n / seconds:,.0f}/s)",
+        f"{rate / gloves:.1f} Hz/glove ({rate:,.0f}/s)",
         f"{p50:.1f} / {p99:.1f} (due → received)",
         "—",
         f"{run.cpu['glove_ingest']:.0f}",
@@ -298,13 +321,13 @@ async def bench_predictor(gloves: int, seconds: float) -> list[str]:
         p = s.start("predictor", "predictor", GREENTWIN_PREDICTOR_HORIZON_MS="20")
         await wait_metrics([p])
         run = await measured(s, ["predicted"], seconds, ["--gloves", str(gloves)])
-    n, p50, p99 = age(run.got, "predicted")
+    rate, p50, p99 = age(run.got, "predicted")
     sup, stale = drops(run, "predictor")
     sent = run.gen.get("sent", 0)
     return [
         "predictor",
         f"{gloves} gloves × 50 Hz ({run.gen.get('hz_per_glove', 0):.1f} sent)",
-        f"{n / seconds:,.0f} predictions/s of {gloves * 50:,}",
+        f"{rate:,.0f} predictions/s of {gloves * 50:,}",
         f"{p50:.1f} / {p99:.1f} (sample sent → prediction)",
         f"{sup:,} / {stale:,} of {sent:,}",
         f"{run.cpu['predictor']:.0f}",
@@ -329,13 +352,13 @@ async def bench_twin(gloves: int, seconds: float) -> list[str]:
         p = s.start("twin_state", "twin_state", **twin_env(s.tmp))
         await wait_metrics([p])
         run = await measured(s, ["state"], seconds, ["--gloves", str(gloves), "--predictions"])
-    n, p50, p99 = age(run.got, "state")
+    rate, p50, p99 = age(run.got, "state")
     sup, stale = drops(run, "twin_state")
     sent = run.gen.get("sent", 0) * 2
     return [
         "twin_state",
         f"{gloves} gloves × 50 Hz, samples + predictions",
-        f"{n / seconds:.0f} states/s",
+        f"{rate:.0f} states/s",
         f"{p50:.1f} / {p99:.1f} (sample sent → first state showing it)",
         f"{sup:,} / {stale:,} of {sent:,}",
         f"{run.cpu['twin_state']:.0f}",
@@ -356,16 +379,18 @@ async def bench_arm(flood: float, seconds: float) -> list[str]:
         )
         await wait_metrics([p])
         run = await measured(s, ["command"], seconds, ["--gloves", "1", "--flood", str(flood)])
-    n = int((run.got.get("command") or {}).get("n", 0))
+    rate = age(run.got, "command")[0]
     text = run.metrics.get("arm_commander", "")
     rec = counter(text, "greentwin_received_messages_total", topic="glove_sample")
     sup, stale = drops(run, "arm_commander")
     offered = 50 + flood
+    name = "greentwin_arm_input_to_frame_seconds"
     return [
         "arm_commander",
         f"its glove at 50 Hz + {flood:,.0f}/s flood on that topic",
-        f"{n / seconds:.0f} commands/s; {rec / (seconds + 2):,.0f} samples/s taken",
-        "—",
+        f"{rate:.0f} commands/s; {rec / (seconds + 2):,.0f} samples/s taken",
+        f"≤ {hist_pct(text, name, 50):g} / ≤ {hist_pct(text, name, 99):g} (sample in → frame "
+        "out, its histogram)",
         f"{sup:,} / {stale:,} of {offered * (seconds + 2):,.0f}",
         f"{run.cpu['arm_commander']:.0f}",
         f"{run.gen.get('cpu_pct', 0):.0f} + {run.cpu['mosquitto']:.0f} + "
@@ -455,7 +480,7 @@ async def shards(args: argparse.Namespace) -> None:
             per = " / ".join(f"{run.cpu[p.name]:.0f}" for p in procs)
             print(
                 f"| {gloves} | {n} | {run.gen.get('hz_per_glove', 0):.1f} | "
-                f"{nrec / args.seconds:,.0f} | {gloves * 50:,} | {p50:.1f} | {p99:.1f} | "
+                f"{nrec:,.0f} | {gloves * 50:,} | {p50:.1f} | {p99:.1f} | "
                 f"{sup:,} / {stale:,} | {per} | {run.gen.get('cpu_pct', 0):.0f} + "
                 f"{run.cpu['mosquitto']:.0f} + {run.got.get('cpu_pct', 0):.0f} | "
                 f"{run.load[0]:.1f}–{run.load[1]:.1f} |",
@@ -499,7 +524,7 @@ async def pipeline(args: argparse.Namespace) -> None:
         ("state", "sample due → first twin state showing it"),
     ):
         nrec, p50, p99 = age(run.got, kind)
-        print(f"| {what} | {nrec / args.seconds:,.0f} | {p50:.1f} | {p99:.1f} |")
+        print(f"| {what} | {nrec:,.0f} | {p50:.1f} | {p99:.1f} |")
     print("\n| process | CPU % | superseded | stale |\n|---|---|---|---|")
     for p in s.procs:
         sup, stale = drops(run, p.name)

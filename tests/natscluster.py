@@ -107,11 +107,11 @@ class NatsCluster:
             "backoff_cap_s": 1.0,
             "keepalive_s": 5,
             "timeout_s": 5.0,
-            # A connect attempt past 2 s is a node still electing its JetStream leaders: try
+            # A connect attempt past 1 s is a node still electing its JetStream leaders: try
             # the next; subscriptions at QoS 0 need no JetStream consumer; the data is
             # published on a session of its own, never behind a JetStream write
             # (docs/scaling.md).
-            "connect_timeout_s": 2.0,
+            "connect_timeout_s": 1.0,
             "subscribe_qos_max": 0,
             "data_session": True,
         }
