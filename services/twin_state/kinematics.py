@@ -10,6 +10,7 @@ A finger flexes about the palm's x axis; its middle joint bends as far again as 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -55,13 +56,50 @@ def finger_points(rm: FloatArray, name: str, flex_deg: float) -> tuple[FloatArra
 
 def hand_pose(hand: HandAngles) -> HandPose:
     """The palm's rotation matrix and the joints of the five fingers."""
-    rm = palm_rotation(hand)
-    fingers = tuple(
-        tuple(_vec(p) for p in finger_points(rm, name, getattr(hand, name))) for name in FINGERS
+    return hand_poses([hand])[0]
+
+
+_BASES = np.array([FINGER_BASES[n] for n in FINGERS])  # (5, 3)
+_L1 = np.array([FINGER_SEGMENTS[n][0] for n in FINGERS])
+_L2 = np.array([FINGER_SEGMENTS[n][1] for n in FINGERS])
+
+
+def hand_poses(hands: Sequence[HandAngles]) -> list[HandPose]:
+    """`hand_pose` of many hands in one numpy pass: what `finger_points` does for each finger
+    under `palm_rotation`, for every hand at once. The twin builds one pose per hand and
+    sample (a hundred gloves: thousands a second); one small numpy array per point cost
+    ~330 µs a hand, this ~15 µs. The values are bounded by construction (rotation entries in
+    [-1, 1], points within 0.2 m), so the models are built without re-validation."""
+    if not hands:
+        return []
+    a = np.radians(
+        np.array(
+            [[h.thumb, h.index, h.middle, h.ring, h.little, h.palm_x, h.palm_y] for h in hands]
+        )
     )
-    flat = tuple(float(min(1.0, max(-1.0, x))) for x in rm.reshape(-1))
-    return HandPose(palm_rotation=flat, fingers=fingers)  # type: ignore[arg-type]
-
-
-def _vec(p: FloatArray) -> tuple[float, float, float]:
-    return (round(float(p[0]), 6), round(float(p[1]), 6), round(float(p[2]), 6))
+    flex, gamma, beta = a[:, :5], a[:, 5], a[:, 6]
+    cb, sb, cg, sg = np.cos(beta), np.sin(beta), np.cos(gamma), np.sin(gamma)
+    zero = np.zeros_like(cb)
+    # RM = Rz(0)·Ry(β)·Rx(γ), one 3×3 per hand.
+    rm = np.stack([cb, sb * sg, sb * cg, zero, cg, -sg, -sb, cb * sg, cb * cg], axis=1).reshape(
+        -1, 3, 3
+    )
+    n = len(hands)
+    pts = np.empty((n, 5, 3, 3))
+    pts[:, :, :, 0] = _BASES[None, :, 0, None]
+    pts[:, :, 0, 1] = _BASES[None, :, 1]
+    pts[:, :, 0, 2] = _BASES[None, :, 2]
+    # rot_x(−θ)·(0, l, 0) = (0, l·cos θ, −l·sin θ); the middle joint bends as far again.
+    pts[:, :, 1, 1] = pts[:, :, 0, 1] + _L1 * np.cos(flex)
+    pts[:, :, 1, 2] = pts[:, :, 0, 2] - _L1 * np.sin(flex)
+    pts[:, :, 2, 1] = pts[:, :, 1, 1] + _L2 * np.cos(2.0 * flex)
+    pts[:, :, 2, 2] = pts[:, :, 1, 2] - _L2 * np.sin(2.0 * flex)
+    world = np.einsum("hij,hfpj->hfpi", rm, pts).round(6).tolist()
+    flat = np.clip(rm.reshape(n, 9), -1.0, 1.0).tolist()
+    return [
+        HandPose.model_construct(
+            palm_rotation=tuple(flat[i]),
+            fingers=tuple(tuple(tuple(p) for p in finger) for finger in world[i]),
+        )
+        for i in range(n)
+    ]

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.twin_state.kinematics import hand_pose
+from services.twin_state.kinematics import hand_poses
 from shared.schemas import (
     ARM_JOINTS,
     ArmCollision,
@@ -21,6 +21,7 @@ from shared.schemas import (
     ArmView,
     GloveSample,
     HandAngles,
+    HandPose,
     HandView,
     LatencyEstimate,
     LatencyView,
@@ -216,7 +217,15 @@ class TwinModel:
     def snapshot(self) -> TwinState:
         """The state to publish; counts, per hand, whether it showed the real or predicted."""
         t = now_ns()
-        hands = tuple(self._hand_view(h, t) for h in sorted(self.hands.values(), key=_glove))
+        ordered = sorted(self.hands.values(), key=_glove)
+        stale: list[tuple[_Hand, str, tuple[object, ...]]] = []
+        for h in ordered:
+            shown = self.shown(h, t)
+            key = (h.real, h.predicted, shown, h.correction_deg)
+            if h.view is None or h.view_key != key:
+                stale.append((h, shown, key))
+        self._rebuild(stale)
+        hands = tuple(h.view for h in ordered if h.view is not None)
         for hv in hands:
             if hv.shown in self.shown_counts:
                 self.shown_counts[hv.shown] += 1
@@ -230,14 +239,41 @@ class TwinModel:
             latency=self.latency,
         )
 
-    def _hand_view(self, h: _Hand, t: int) -> HandView:
-        shown = self.shown(h, t)
-        key = (h.real, h.predicted, shown, h.correction_deg)
-        if h.view is None or h.view_key != key:
-            h.view, h.view_key = self._build_view(h, shown), key
-        return h.view
+    def _rebuild(self, stale: list[tuple[_Hand, str, tuple[object, ...]]]) -> None:
+        """New views for the hands whose input changed: the poses of every new real and
+        predicted hand in one pass (kinematics.hand_poses); an unchanged one is reused."""
+        wanted: list[HandAngles] = []
+        for h, _, _ in stale:
+            for angles, kept in self._poses_kept(h):
+                if angles is not None and kept is None:
+                    wanted.append(angles)
+        computed = iter(hand_poses(wanted))
+        for h, shown, key in stale:
+            (real, real_kept), (pred, pred_kept) = self._poses_kept(h)
+            real_pose = real_kept if real_kept is not None or real is None else next(computed)
+            pred_pose = pred_kept if pred_kept is not None or pred is None else next(computed)
+            h.view = self._build_view(h, shown, real_pose, pred_pose)
+            h.view_key = key
 
-    def _build_view(self, h: _Hand, shown: str) -> HandView:
+    @staticmethod
+    def _poses_kept(h: _Hand) -> tuple[tuple[HandAngles | None, HandPose | None], ...]:
+        """(angles, the pose already built for exactly them or None), real then predicted."""
+        real = h.real.hand if h.real else None
+        pred = h.predicted.hand if h.predicted else None
+        old = h.view
+        real_kept = (
+            old.real_pose if old is not None and real is not None and old.real is real else None
+        )
+        pred_kept = (
+            old.predicted_pose
+            if old is not None and pred is not None and old.predicted is pred
+            else None
+        )
+        return (real, real_kept), (pred, pred_kept)
+
+    def _build_view(
+        self, h: _Hand, shown: str, real_pose: HandPose | None, pred_pose: HandPose | None
+    ) -> HandView:
         real: HandAngles | None = h.real.hand if h.real else None
         pred: HandAngles | None = h.predicted.hand if h.predicted else None
         return HandView(
@@ -250,8 +286,8 @@ class TwinModel:
             predicted_t_target_ns=h.predicted.t_target_ns if h.predicted else None,
             shown=shown,  # type: ignore[arg-type]
             correction_deg=None if h.correction_deg is None else round(h.correction_deg, 4),
-            real_pose=hand_pose(real) if real else None,
-            predicted_pose=hand_pose(pred) if pred else None,
+            real_pose=real_pose,
+            predicted_pose=pred_pose,
         )
 
 

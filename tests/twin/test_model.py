@@ -207,3 +207,26 @@ def test_the_commanders_last_will_marks_every_arm() -> None:
     m.on_arm_state(st)
     assert m.on_commander_offline()
     assert m.snapshot().arms[0].status == "commander_offline"
+
+
+def test_hand_poses_in_one_pass_equal_finger_points_of_each_hand() -> None:
+    """The batched pose (one numpy pass for every hand of a state) is Eq. 4 per finger."""
+    from services.twin_state.kinematics import hand_poses
+    from shared.schemas import FINGERS
+
+    rng = np.random.default_rng(7)
+    hands = [
+        HandAngles(
+            **{f: float(x) for f, x in zip(FINGERS, rng.uniform(0, 45, 5), strict=True)},
+            palm_x=float(rng.uniform(-180, 180)),
+            palm_y=float(rng.uniform(-180, 180)),
+        )
+        for _ in range(50)
+    ]
+    for hand, pose in zip(hands, hand_poses(hands), strict=True):
+        rm = palm_rotation(hand)
+        np.testing.assert_allclose(np.array(pose.palm_rotation).reshape(3, 3), rm, atol=1e-12)
+        for name, joints in zip(FINGERS, pose.fingers, strict=True):
+            want = finger_points(rm, name, getattr(hand, name))
+            np.testing.assert_allclose(np.array(joints), np.array(want), atol=1e-6)
+    assert hand_poses([]) == []
