@@ -213,7 +213,21 @@ class Run:
     gen: dict[str, Any] = field(default_factory=dict)
     got: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, str] = field(default_factory=dict)
+    metrics0: dict[str, str] = field(default_factory=dict)  # at the window's start
     load: tuple[float, float] = (0.0, 0.0)
+    seconds: float = 0.0
+
+    def delta(self, name: str, metric: str, **labels: str) -> float:
+        """How much a counter of process `name` grew over the measured window."""
+        return counter(self.metrics.get(name, ""), metric, **labels) - counter(
+            self.metrics0.get(name, ""), metric, **labels
+        )
+
+    def cpu_us(self, name: str, per_second: float) -> str:
+        """CPU µs that process spent per message (of `per_second`)."""
+        if not per_second:
+            return "—"
+        return f"{self.cpu.get(name, float('nan')) * 1e4 / per_second:.0f}"
 
 
 async def measured(
@@ -237,6 +251,7 @@ async def measured(
             else None
         )
         await asyncio.sleep(warmup)
+        run.metrics0 = {p.name: scrape(p.metrics_port) for p in s.procs}
         c0 = {p.name: p.cpu() for p in s.procs}
         b0 = cpu_s(broker_pid) if broker_pid else float("nan")
         t0 = time.monotonic()
@@ -244,10 +259,11 @@ async def measured(
         dt = time.monotonic() - t0
         run.cpu = {p.name: 100 * (p.cpu() - c0[p.name]) / dt for p in s.procs}
         run.cpu["mosquitto"] = 100 * ((cpu_s(broker_pid) if broker_pid else 0.0) - b0) / dt
+        run.metrics = {p.name: scrape(p.metrics_port) for p in s.procs}
+        run.seconds = dt
         if gen is not None:
             run.gen = await gen
         run.got = await m.result()
-    run.metrics = {p.name: scrape(p.metrics_port) for p in s.procs}
     run.load = (run.load[0], os.getloadavg()[0])
     return run
 
@@ -279,10 +295,11 @@ def hist_pct(text: str, name: str, q: float, **labels: str) -> float:
 
 
 def drops(run: Run, name: str) -> tuple[int, int]:
-    text = run.metrics.get(name, "")
+    """Superseded and stale input of process `name` over the measured window."""
     service = name.split("-")[0]
-    sup = counter(text, "greentwin_dropped_messages_total", service=service, reason="superseded")
-    stale = counter(text, "greentwin_dropped_messages_total", service=service, reason="stale")
+    metric = "greentwin_dropped_messages_total"
+    sup = run.delta(name, metric, service=service, reason="superseded")
+    stale = run.delta(name, metric, service=service, reason="stale")
     return int(sup), int(stale)
 
 
@@ -311,6 +328,7 @@ async def bench_ingest(gloves: int, seconds: float) -> list[str]:
         f"{p50:.1f} / {p99:.1f} (due → received)",
         "—",
         f"{run.cpu['glove_ingest']:.0f}",
+        run.cpu_us("glove_ingest", rate) + " (per sample out)",
         f"— + {run.cpu['mosquitto']:.0f} + {run.got.get('cpu_pct', 0):.0f}",
         f"{run.load[0]:.1f}–{run.load[1]:.1f}",
     ]
@@ -323,14 +341,15 @@ async def bench_predictor(gloves: int, seconds: float) -> list[str]:
         run = await measured(s, ["predicted"], seconds, ["--gloves", str(gloves)])
     rate, p50, p99 = age(run.got, "predicted")
     sup, stale = drops(run, "predictor")
-    sent = run.gen.get("sent", 0)
+    offered = run.gen.get("hz_per_glove", 0) * gloves
     return [
         "predictor",
         f"{gloves} gloves × 50 Hz ({run.gen.get('hz_per_glove', 0):.1f} sent)",
         f"{rate:,.0f} predictions/s of {gloves * 50:,}",
         f"{p50:.1f} / {p99:.1f} (sample sent → prediction)",
-        f"{sup:,} / {stale:,} of {sent:,}",
+        f"{sup:,} / {stale:,} of {offered * run.seconds:,.0f}",
         f"{run.cpu['predictor']:.0f}",
+        run.cpu_us("predictor", offered),
         f"{run.gen.get('cpu_pct', 0):.0f} + {run.cpu['mosquitto']:.0f} + "
         f"{run.got.get('cpu_pct', 0):.0f}",
         f"{run.load[0]:.1f}–{run.load[1]:.1f}",
@@ -354,14 +373,15 @@ async def bench_twin(gloves: int, seconds: float) -> list[str]:
         run = await measured(s, ["state"], seconds, ["--gloves", str(gloves), "--predictions"])
     rate, p50, p99 = age(run.got, "state")
     sup, stale = drops(run, "twin_state")
-    sent = run.gen.get("sent", 0) * 2
+    offered = run.gen.get("hz_per_glove", 0) * gloves * 2
     return [
         "twin_state",
         f"{gloves} gloves × 50 Hz, samples + predictions",
         f"{rate:.0f} states/s",
         f"{p50:.1f} / {p99:.1f} (sample sent → first state showing it)",
-        f"{sup:,} / {stale:,} of {sent:,}",
+        f"{sup:,} / {stale:,} of {offered * run.seconds:,.0f}",
         f"{run.cpu['twin_state']:.0f}",
+        run.cpu_us("twin_state", offered),
         f"{run.gen.get('cpu_pct', 0):.0f} + {run.cpu['mosquitto']:.0f} + "
         f"{run.got.get('cpu_pct', 0):.0f}",
         f"{run.load[0]:.1f}–{run.load[1]:.1f}",
@@ -381,18 +401,19 @@ async def bench_arm(flood: float, seconds: float) -> list[str]:
         run = await measured(s, ["command"], seconds, ["--gloves", "1", "--flood", str(flood)])
     rate = age(run.got, "command")[0]
     text = run.metrics.get("arm_commander", "")
-    rec = counter(text, "greentwin_received_messages_total", topic="glove_sample")
+    rec = run.delta("arm_commander", "greentwin_received_messages_total", topic="glove_sample")
     sup, stale = drops(run, "arm_commander")
     offered = 50 + flood
     name = "greentwin_arm_input_to_frame_seconds"
     return [
         "arm_commander",
         f"its glove at 50 Hz + {flood:,.0f}/s flood on that topic",
-        f"{rate:.0f} commands/s; {rec / (seconds + 2):,.0f} samples/s taken",
+        f"{rate:.0f} commands/s; {rec / run.seconds:,.0f} samples/s taken",
         f"≤ {hist_pct(text, name, 50):g} / ≤ {hist_pct(text, name, 99):g} (sample in → frame "
         "out, its histogram)",
-        f"{sup:,} / {stale:,} of {offered * (seconds + 2):,.0f}",
+        f"{sup:,} / {stale:,} of {offered * run.seconds:,.0f}",
         f"{run.cpu['arm_commander']:.0f}",
+        run.cpu_us("arm_commander", offered),
         f"{run.gen.get('cpu_pct', 0):.0f} + {run.cpu['mosquitto']:.0f} + "
         f"{run.got.get('cpu_pct', 0):.0f}",
         f"{run.load[0]:.1f}–{run.load[1]:.1f}",
@@ -404,25 +425,26 @@ async def bench_probe(gloves: int, seconds: float) -> list[str]:
         p = s.start("latency_probe", "latency_probe")
         await wait_metrics([p])
         run = await measured(s, [], seconds, ["--gloves", str(gloves), "--predictions"])
-    text = run.metrics.get("latency_probe", "")
-    rec = counter(text, "greentwin_received_messages_total", service="latency_probe")
-    full = counter(text, "greentwin_dropped_messages_total", reason="queue_full")
-    sent = run.gen.get("sent", 0) * 2
+    rec = run.delta("latency_probe", "greentwin_received_messages_total", service="latency_probe")
+    full = run.delta("latency_probe", "greentwin_dropped_messages_total", reason="queue_full")
+    offered = run.gen.get("hz_per_glove", 0) * gloves * 2
     return [
         "latency_probe",
-        f"{gloves} gloves × 50 Hz, samples + predictions (observes all)",
-        f"{rec:,.0f} of {sent:,} observed",
+        f"{gloves} gloves × 50 Hz, samples + predictions (observes all, FIFO)",
+        f"{rec / run.seconds:,.0f}/s of {offered:,.0f}/s observed",
         "—",
         f"{full:,.0f} queue full",
         f"{run.cpu['latency_probe']:.0f}",
+        run.cpu_us("latency_probe", offered),
         f"{run.gen.get('cpu_pct', 0):.0f} + {run.cpu['mosquitto']:.0f} + —",
         f"{run.load[0]:.1f}–{run.load[1]:.1f}",
     ]
 
 
 HEADER = (
-    "| service | load | handled | age p50 / p99 ms | superseded / stale | CPU % (it) | "
-    "CPU % load gen + broker + measure | load avg |\n|---|---|---|---|---|---|---|---|"
+    "| service | load | handled | age p50 / p99 ms | superseded / stale (in the window) | "
+    "CPU % (it) | CPU µs per input message | CPU % load gen + broker + measure | load avg |"
+    "\n|---|---|---|---|---|---|---|---|---|"
 )
 
 
