@@ -42,6 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LOADGEN = str(ROOT / "benchmarks" / "loadgen.py")
 SITE = "bench"
 FIXTURE = ROOT / "tests" / "fixtures" / "asl_small"
+PROFILE_DIR: Path | None = None  # --profile: every service under cProfile, profiles here
 PREFIX = {
     "glove_ingest": "GREENTWIN_GLOVE_",
     "predictor": "GREENTWIN_PREDICTOR_",
@@ -90,6 +91,14 @@ class Stack:
         log = (self.tmp / f"{name}.log").open("ab")
         module = f"services.{service}"
         args = [sys.executable, "-m", module]
+        if PROFILE_DIR is not None:
+            out = PROFILE_DIR / f"{name}.prof"
+            args = [
+                sys.executable,
+                str(ROOT / "benchmarks" / "profile_service.py"),
+                module,
+                str(out),
+            ]
         if service == "predictor" and "GREENTWIN_PREDICTOR_SHARD" in own:
             args += ["--shard", own["GREENTWIN_PREDICTOR_SHARD"]]
         p = Proc(name, subprocess.Popen(args, cwd=ROOT, env=env, stdout=log, stderr=log), port)
@@ -582,7 +591,13 @@ async def main() -> None:
     pl.add_argument("--ingest", type=int, default=2)
     pl.add_argument("--shards", type=int, default=2)
     pl.add_argument("--seconds", type=float, default=15.0)
+    for p in (sv, sh, pl):
+        p.add_argument("--profile", type=Path, default=None, help="cProfile each service here")
     args = ap.parse_args()
+    global PROFILE_DIR
+    PROFILE_DIR = args.profile
+    if PROFILE_DIR is not None:
+        PROFILE_DIR.mkdir(parents=True, exist_ok=True)
     print(
         f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, load average "
         f"{os.getloadavg()[0]:.1f} at the start (a shared machine: others' work beside it)\n",

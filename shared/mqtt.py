@@ -106,6 +106,10 @@ class Bus:
         # topic → (lane, catalogue name): the inbox asks for every message it receives (and
         # for every one a flood supersedes), so the filters are matched once per topic.
         self._routes: dict[str, tuple[Lane | None, str]] = {}
+        # topic → the subscriptions it matches, each with the topic's parameters (None: not
+        # valid levels): matched and parsed once per topic, not for every message.
+        self._handlers: dict[str, list[tuple[_Subscription[Any], dict[str, str] | None]]] = {}
+        self._metric_children: dict[tuple[int, str], Any] = {}
         self._hooks: list[Hook] = []
         self._client: aiomqtt.Client | None = None
         self._inflight: set[asyncio.Task[bool]] = set()
@@ -154,6 +158,7 @@ class Bus:
         topic_filter = spec.filter(site or self.site, **params)
         self._subs.append(_Subscription(spec, topic_filter, handler, observe))
         self._routes.clear()
+        self._handlers.clear()
         client = self._client
         if client is not None and self.connected.is_set():
             # Registered while connected: subscribe now (registrations made before the
@@ -165,6 +170,7 @@ class Bus:
         """Stop handling (and receiving) a filter registered with `subscribe`."""
         self._subs = [x for x in self._subs if x.filter != topic_filter]
         self._routes.clear()
+        self._handlers.clear()
         client = self._client
         if client is not None and self.connected.is_set():
             self._spawn(self._unsubscribe_late(client, topic_filter))
@@ -229,7 +235,7 @@ class Bus:
             return False
         finally:
             _raise_if_cancelling()
-        metrics.PUBLISHED.labels(self.service, spec.name).inc()
+        self._child(metrics.PUBLISHED, spec.name).inc()
         return True
 
     def _spawn(self, coro: Awaitable[Any]) -> None:
@@ -409,6 +415,9 @@ class Bus:
             max_queued_outgoing_messages=s.publish_inflight_max * 4,
         )
         client._client.connect_timeout = s.connect_timeout_s  # the TCP connect
+        # paho logs every packet at DEBUG through aiomqtt's logger: ~10 µs a message even when
+        # nobody listens (the level check is paid per call). Our own events say what matters.
+        client._client.disable_logger()
         return client
 
     async def _session(self) -> None:
@@ -579,19 +588,28 @@ class Bus:
             )
             raise AuthRefused(self.service, self.broker[0], self.broker[1], str(exc))
 
+    def _handlers_of(
+        self, topic: str, t: aiomqtt.Topic
+    ) -> list[tuple[_Subscription[Any], dict[str, str] | None]]:
+        got = self._handlers.get(topic)
+        if got is None:
+            got = [(sub, sub.spec.parse(topic)) for sub in self._subs if t.matches(sub.filter)]
+            if len(self._handlers) >= 2 * self.settings.inbox_data_topics_max:
+                self._handlers.clear()  # topics come from the broker: bound what is remembered
+            self._handlers[topic] = got
+        return got
+
     async def _dispatch(self, topic: str, message: aiomqtt.Message) -> None:
         if self._first_pending:
             self._first_pending = False
             self._mark("first_message", topic)
         raw = message.payload
         data = raw if isinstance(raw, bytes | bytearray) else str(raw).encode()
-        for sub in self._subs:
-            if not message.topic.matches(sub.filter):
-                continue
-            params = sub.spec.parse(topic)
-            if params is None:
+        for sub, parsed in self._handlers_of(topic, message.topic):
+            if parsed is None:
                 self._reject(sub.spec, topic, "bad_topic", "topic levels not valid")
                 continue
+            params = dict(parsed)  # a handler may keep or change it
             try:
                 payload = sub.spec.model.model_validate_json(data)
             except ValidationError as exc:
@@ -607,7 +625,7 @@ class Bus:
                 else:
                     self._reject(sub.spec, topic, reason, detail)
                 continue
-            metrics.RECEIVED.labels(self.service, sub.spec.name).inc()
+            self._child(metrics.RECEIVED, sub.spec.name).inc()
             try:
                 await sub.handler(payload, params)
             except asyncio.CancelledError:
@@ -632,8 +650,16 @@ class Bus:
             return "stale", f"{age_ms:.1f} ms old (limit {s.max_age_ms:g} ms)"
         if -age_ms > s.max_future_ms:
             return "from_future", f"stamped {-age_ms:.0f} ms ahead of now"
-        metrics.INPUT_AGE.labels(self.service, sub.spec.name).observe(max(0.0, age_ms) / 1e3)
+        self._child(metrics.INPUT_AGE, sub.spec.name).observe(max(0.0, age_ms) / 1e3)
         return None
+
+    def _child(self, metric: Any, topic_name: str) -> Any:
+        """`metric.labels(service, topic)`, looked up once (per message it is measurable)."""
+        key = (id(metric), topic_name)
+        child = self._metric_children.get(key)
+        if child is None:
+            child = self._metric_children[key] = metric.labels(self.service, topic_name)
+        return child
 
     def _reject(self, spec: TopicSpec[Any], topic: str, reason: str, detail: str) -> None:
         metrics.REJECTED.labels(self.service, spec.name, reason).inc()
@@ -663,6 +689,8 @@ class Bus:
         """Whether TCP_NODELAY is set on the live socket (False when not connected)."""
         client = self._client
         sock = client._client.socket() if client is not None else None
+        if isinstance(sock, _ReadAhead):
+            sock = sock.raw
         if not isinstance(sock, socket.socket):
             return False
         return bool(sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
@@ -678,12 +706,61 @@ async def _entered(client: aiomqtt.Client) -> AsyncIterator[aiomqtt.Client]:
         with contextlib.suppress(Exception):
             client._client._sock_close()
         raise
+    sock = client._client._sock
+    if sock is not None and not isinstance(sock, _ReadAhead):
+        # Up to here paho read exactly what it parsed, so nothing is left behind.
+        client._client._sock = _ReadAhead(sock)
     try:
         yield client
     except BaseException as exc:
         await client.__aexit__(type(exc), exc, exc.__traceback__)
         raise
     await client.__aexit__(None, None, None)
+
+
+class _ReadAhead:
+    """paho reads a packet in three or four `recv`s (the type byte, each length byte, the
+    rest) and aiomqtt one packet per event-loop turn: at 10,000 messages a second that is
+    40,000 system calls and 10,000 loop turns, the largest cost of receiving. This socket
+    reads up to 64 KiB at once and serves paho's small reads from it; `pending()` (which
+    aiomqtt asks, as of TLS sockets) makes aiomqtt parse all that was read in one turn.
+    One read-ahead per turn: a packet cut at its end is finished with plain reads, so a
+    stream that never pauses cannot keep the loop in the reader."""
+
+    __slots__ = ("_buf", "_pos", "_sock", "_turn_done")
+
+    def __init__(self, sock: Any) -> None:
+        self._sock = sock
+        self._buf = b""
+        self._pos = 0
+        self._turn_done = True  # the last `pending()` said 0: the next read starts a turn
+
+    def recv(self, n: int) -> bytes:
+        if self._pos == len(self._buf):
+            if not self._turn_done:
+                return bytes(self._sock.recv(n))  # the rest of a packet cut at the end
+            self._turn_done = False
+            data: bytes = self._sock.recv(max(n, 65536))  # raises as before when none is there
+            if len(data) <= n:
+                return data  # b"" at the end of the stream
+            self._buf, self._pos = data, 0
+        out = self._buf[self._pos : self._pos + n]
+        self._pos += len(out)
+        return out
+
+    def pending(self) -> int:
+        inner = int(self._sock.pending()) if hasattr(self._sock, "pending") else 0
+        left = len(self._buf) - self._pos + inner
+        if not left:
+            self._turn_done = True
+        return left
+
+    @property
+    def raw(self) -> Any:
+        return self._sock
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._sock, name)
 
 
 def _raise_if_cancelling() -> None:

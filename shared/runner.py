@@ -11,6 +11,7 @@ service's body. A refused login exits with status 2 and a clear message instead 
 from __future__ import annotations
 
 import asyncio
+import gc
 import inspect
 import logging
 import signal
@@ -48,10 +49,34 @@ def make_bus(service: str, bus: BusSettings, settings: ServiceSettings, version:
     )
 
 
+# Seconds after the first connect at which the heap is frozen (see `_freeze_heap`).
+FREEZE_AFTER_S = (2.0, 10.0, 30.0)
+
+
 async def serve(bus: Bus, body: Body) -> None:
     """Run the service's body inside the bus session until either ends."""
     async with bus:
-        await body(bus)
+        freezer = asyncio.create_task(_freeze_heap(bus), name="gc.freeze")
+        try:
+            await body(bus)
+        finally:
+            freezer.cancel()
+
+
+async def _freeze_heap(bus: Bus) -> None:
+    """Move what start-up allocated (torch, FastAPI, models: a quarter of a million objects)
+    out of the garbage collector's view (`gc.freeze`). A full collection otherwise walks all
+    of them, 100+ ms during which the service reads nothing: the p99 of every service under
+    load. Done a few times in the first half minute, as bodies load their parts lazily."""
+    await bus.connected.wait()
+    waited = 0.0
+    for i, at in enumerate(FREEZE_AFTER_S):
+        await asyncio.sleep(at - waited)
+        waited = at
+        if i == 0:
+            gc.collect()  # once, early: later ones would be the very pause this avoids
+        gc.freeze()
+        event(log, logging.DEBUG, "heap_frozen", objects=gc.get_freeze_count())
 
 
 def run_service(

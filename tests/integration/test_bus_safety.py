@@ -60,6 +60,12 @@ async def test_a_payload_naming_another_glove_than_its_topic_is_refused(
     before = value(metrics.REJECTED, service="twin", topic="glove_sample", reason="identity")
     forged = sample(2**62, glove="glove1")
     await glove.publish(GLOVE_SAMPLE, forged, glove="g1")  # the ACL lets g1 write its topic
+    async with asyncio.timeout(5):  # judged before the next one (else latest-wins drops it)
+        while (
+            value(metrics.REJECTED, service="twin", topic="glove_sample", reason="identity")
+            == before
+        ):
+            await asyncio.sleep(0.01)
     await glove.publish(GLOVE_SAMPLE, sample(1), glove="g1")
     await inbox.wait(1)
     await asyncio.sleep(0.3)
