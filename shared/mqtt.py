@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import os
 import random
@@ -51,8 +52,6 @@ Hook = Callable[[], Awaitable[None]]
 # CONNACK reason codes after which retrying cannot help (MQTT 3.1.1: 4, 5; MQTT 5: 0x86..0x8C).
 _REFUSED = {4, 5, 134, 135, 138, 140}
 _NODELAY = (socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-# How long a QoS 0 publish waits for its socket (it is never acknowledged).
-_QOS0_WRITE_WAIT_S = 0.5
 # Where a topic matches several subscriptions, the most urgent lane takes it.
 _LANE_ORDER: dict[Lane, int] = {"safety": 0, "control": 1, "stream": 2, "data": 3}
 
@@ -110,6 +109,7 @@ class Bus:
         # valid levels): matched and parsed once per topic, not for every message.
         self._handlers: dict[str, list[tuple[_Subscription[Any], dict[str, str] | None]]] = {}
         self._metric_children: dict[tuple[int, str], Any] = {}
+        self._topics: dict[tuple[object, ...], str] = {}  # (spec, params…) → its topic, checked
         self._hooks: list[Hook] = []
         self._client: aiomqtt.Client | None = None
         self._inflight: set[asyncio.Task[bool]] = set()
@@ -210,7 +210,14 @@ class Bus:
 
     async def publish_raw(self, spec: TopicSpec[Any], data: bytes, **params: str) -> bool:
         """Publish bytes on a catalogue topic (benchmarks, fault-injection tests)."""
-        topic = spec.topic(self.site, **params)
+        key = (spec.name, *params.items()) if len(params) < 3 else None
+        topic = self._topics.get(key) if key is not None else None
+        if topic is None:
+            topic = spec.topic(self.site, **params)  # checks every level
+            if key is not None:
+                if len(self._topics) >= 4 * self.settings.inbox_data_topics_max:
+                    self._topics.clear()
+                self._topics[key] = topic
         client = self._client
         if client is None or not self.connected.is_set():
             metrics.DROPPED.labels(self.service, spec.name, "disconnected").inc()
@@ -218,6 +225,8 @@ class Bus:
         if spec.qos == 0 and not spec.retain and self._data_client is not None:
             client = self._data_client  # never behind a publish the broker stores first
         props = _props(spec.expiry_s) if self.settings.protocol == "5" else None
+        if spec.qos == 0:
+            return self._publish_qos0(client, spec, topic, data, props)
         try:
             await client.publish(
                 topic,
@@ -225,9 +234,7 @@ class Bus:
                 qos=spec.qos,
                 retain=spec.retain,
                 properties=props,
-                # QoS 0 waits only for the socket: one that takes longer is congested or dead
-                # (a broker SIGKILLed under a stream), and a 50 Hz stream must not stall on it.
-                timeout=self.settings.timeout_s if spec.qos else _QOS0_WRITE_WAIT_S,
+                timeout=self.settings.timeout_s,
             )
         except aiomqtt.MqttError as exc:
             metrics.DROPPED.labels(self.service, spec.name, "publish_failed").inc()
@@ -235,6 +242,30 @@ class Bus:
             return False
         finally:
             _raise_if_cancelling()
+        self._child(metrics.PUBLISHED, spec.name).inc()
+        return True
+
+    def _publish_qos0(
+        self,
+        client: aiomqtt.Client,
+        spec: TopicSpec[Any],
+        topic: str,
+        data: bytes,
+        props: Properties | None,
+    ) -> bool:
+        """QoS 0 goes to paho's queue and on: nothing ever acknowledges it, and aiomqtt's
+        wait for the socket write (an event and a task per message, ~100 µs) bought nothing
+        but a stall of the stream on a dead socket. The queue is bounded: past
+        `publish_inflight_max`·4 packets not yet written the message is dropped, counted."""
+        paho = client._client
+        if len(paho._out_packet) >= self.settings.publish_inflight_max * 4:
+            metrics.DROPPED.labels(self.service, spec.name, "queue_full").inc()
+            return False
+        info = paho.publish(topic, data, qos=0, retain=spec.retain, properties=props)
+        if info.rc != 0:  # MQTT_ERR_SUCCESS; NO_CONN when the socket just went
+            metrics.DROPPED.labels(self.service, spec.name, "publish_failed").inc()
+            self._sampled(logging.WARNING, "publish_failed", spec.name, topic=topic, rc=info.rc)
+            return False
         self._child(metrics.PUBLISHED, spec.name).inc()
         return True
 
@@ -785,11 +816,16 @@ def _check_granted(filters: list[tuple[str, int]], granted: Any) -> None:
         raise aiomqtt.MqttError(f"subscription refused for {refused}")
 
 
+@functools.cache
 def _props(expiry_s: int | None) -> Properties | None:
+    """One Properties per expiry, shared by every publish (paho only reads it), packed once:
+    paho packs the properties of every publish again (~25 µs), the same bytes each time."""
     if expiry_s is None:
         return None
     props = Properties(PacketTypes.PUBLISH)  # type: ignore[no-untyped-call]
     props.MessageExpiryInterval = expiry_s
+    packed = props.pack()  # type: ignore[no-untyped-call]
+    object.__setattr__(props, "pack", lambda: packed)  # its __setattr__ admits properties only
     return props
 
 
