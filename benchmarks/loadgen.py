@@ -4,8 +4,11 @@ Both speak MQTT 3.1.1 over a raw socket (no paho, no pydantic on the hot path), 
 process of its own, so what they cost is small and measured (their CPU is reported), and the
 service under test is what runs out of cores first.
 
-    python benchmarks/loadgen.py publish HOST PORT USER PASSWORD SITE --gloves 40 --seconds 10
-    python benchmarks/loadgen.py measure HOST PORT USER PASSWORD FILTER... --seconds 12
+    LOADGEN_PASSWORD=… python benchmarks/loadgen.py publish HOST PORT USER SITE --gloves 40
+    LOADGEN_PASSWORD=… python benchmarks/loadgen.py measure HOST PORT USER FILTER... --seconds 12
+
+(passwords come from the environment: `LOADGEN_PASSWORD`, and `LOADGEN_PREDICTOR_PASSWORD` for
+`--predictions`; on a command line one that starts with `-` would read as an option.)
 
 `publish` sends every glove's sample at 50 Hz (real takes of the test fixture, pre-encoded:
 per message only seq and t_sense_ns are written in), optionally a prediction per sample
@@ -114,10 +117,10 @@ class Templates:
 
 def run_publish(args: argparse.Namespace) -> None:
     tpl = Templates()
-    sock = connect(args.host, args.port, args.user, args.password)
+    sock = connect(args.host, args.port, args.user, os.environ["LOADGEN_PASSWORD"])
     # Predictions come from the predictor's user (the broker's ACL): a connection of their own.
     psock = (
-        connect(args.host, args.port, "predictor", args.predictor_password)
+        connect(args.host, args.port, "predictor", os.environ["LOADGEN_PREDICTOR_PASSWORD"])
         if args.predictions
         else None
     )
@@ -203,7 +206,7 @@ def kind_of(topic: bytes) -> str:
 def run_measure(args: argparse.Namespace) -> None:
     import numpy as np
 
-    sock = connect(args.host, args.port, args.user, args.password)
+    sock = connect(args.host, args.port, args.user, os.environ["LOADGEN_PASSWORD"])
     body = (1).to_bytes(2, "big") + b"".join(_str(f.encode()) + b"\x00" for f in args.filters)
     sock.sendall(b"\x82" + _varint(len(body)) + body)
     ages: dict[str, list[float]] = {}
@@ -303,7 +306,6 @@ def main() -> None:
         p.add_argument("host")
         p.add_argument("port", type=int)
         p.add_argument("user")
-        p.add_argument("password")
     pub = sub.choices["publish"]
     pub.add_argument("site")
     pub.add_argument("--gloves", type=int, default=10)
@@ -311,7 +313,6 @@ def main() -> None:
     pub.add_argument("--rate", type=float, default=50.0)
     pub.add_argument("--seconds", type=float, default=10.0)
     pub.add_argument("--predictions", action="store_true", help="and one prediction per sample")
-    pub.add_argument("--predictor-password", default="", help="for --predictions")
     pub.add_argument("--flood", type=float, default=0.0, help="extra samples/s on glove 0")
     pub.add_argument("--announce", action="store_true", help="retained glove/{g}/online first")
     pub.add_argument("--settle", type=float, default=1.0, help="seconds after announcing")

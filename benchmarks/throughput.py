@@ -167,10 +167,14 @@ async def wait_metrics(procs: list[Proc], timeout: float = 60.0) -> None:
 
 async def loadgen(broker: MosquittoBroker, *args: str) -> dict[str, Any]:
     cmd = [sys.executable, LOADGEN, "publish", broker.host, str(broker.port), "glove_ingest"]
-    cmd += [broker.passwords["glove_ingest"], SITE, *args]
-    cmd += ["--predictor-password", broker.passwords["predictor"]]
+    cmd += [SITE, *args]
+    env = {
+        **os.environ,
+        "LOADGEN_PASSWORD": broker.passwords["glove_ingest"],
+        "LOADGEN_PREDICTOR_PASSWORD": broker.passwords["predictor"],
+    }
     proc = await asyncio.create_subprocess_exec(
-        *cmd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, cwd=ROOT
+        *cmd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE, cwd=ROOT, env=env
     )
     out, err = await proc.communicate()
     if proc.returncode:
@@ -181,13 +185,14 @@ async def loadgen(broker: MosquittoBroker, *args: str) -> dict[str, Any]:
 class Measure:
     def __init__(self, broker: MosquittoBroker, filters: list[str], seconds: float, warmup: float):
         self.args = [sys.executable, LOADGEN, "measure", broker.host, str(broker.port)]
-        self.args += ["greentwin_admin", broker.passwords["greentwin_admin"], *filters]
+        self.args += ["greentwin_admin", *filters]
+        self.env = {**os.environ, "LOADGEN_PASSWORD": broker.passwords["greentwin_admin"]}
         self.args += ["--seconds", str(seconds), "--warmup", str(warmup)]
         self.proc: asyncio.subprocess.Process | None = None
 
     async def __aenter__(self) -> Measure:
         self.proc = await asyncio.create_subprocess_exec(
-            *self.args, stdout=asyncio.subprocess.PIPE, cwd=ROOT
+            *self.args, stdout=asyncio.subprocess.PIPE, cwd=ROOT, env=self.env
         )
         assert self.proc.stdout is not None
         await self.proc.stdout.readline()  # ready
