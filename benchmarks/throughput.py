@@ -43,6 +43,7 @@ LOADGEN = str(ROOT / "benchmarks" / "loadgen.py")
 SITE = "bench"
 FIXTURE = ROOT / "tests" / "fixtures" / "asl_small"
 PROFILE_DIR: Path | None = None  # --profile: every service under cProfile, profiles here
+MQTT_PROTOCOL = "5"  # --mqtt-protocol: the services' (the load generator speaks 3.1.1)
 PREFIX = {
     "glove_ingest": "GREENTWIN_GLOVE_",
     "predictor": "GREENTWIN_PREDICTOR_",
@@ -80,6 +81,7 @@ class Stack:
             GREENTWIN_MQTT_HOST=self.broker.host,
             GREENTWIN_MQTT_PORT=str(self.broker.port),
             GREENTWIN_MQTT_SITE=SITE,
+            GREENTWIN_MQTT_PROTOCOL=MQTT_PROTOCOL,
             **{
                 f"{prefix}MQTT_USERNAME": service,
                 f"{prefix}MQTT_PASSWORD": self.broker.passwords[service],
@@ -598,9 +600,11 @@ async def main() -> None:
     pl.add_argument("--seconds", type=float, default=15.0)
     for p in (sv, sh, pl):
         p.add_argument("--profile", type=Path, default=None, help="cProfile each service here")
+        p.add_argument("--mqtt-protocol", choices=("5", "3.1.1"), default="5")
     args = ap.parse_args()
-    global PROFILE_DIR
+    global PROFILE_DIR, MQTT_PROTOCOL
     PROFILE_DIR = args.profile
+    MQTT_PROTOCOL = args.mqtt_protocol
     if PROFILE_DIR is not None:
         PROFILE_DIR.mkdir(parents=True, exist_ok=True)
     print(

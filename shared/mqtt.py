@@ -32,6 +32,9 @@ from types import TracebackType
 from typing import Any, Generic, Literal, Self, TypeVar, cast
 
 import aiomqtt
+from paho.mqtt import _packet as paho_packet
+from paho.mqtt.enums import MQTTProtocolVersion
+from paho.mqtt.exception import MalformedPacket
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 from pydantic import ValidationError
@@ -54,6 +57,78 @@ _REFUSED = {4, 5, 134, 135, 138, 140}
 _NODELAY = (socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 # Where a topic matches several subscriptions, the most urgent lane takes it.
 _LANE_ORDER: dict[Lane, int] = {"safety": 0, "control": 1, "stream": 2, "data": 3}
+
+
+class _UnreadProperties:
+    """The MQTT 5 properties of a received PUBLISH, parsed only if someone reads them.
+
+    paho parses them for every message (a Properties object: ~45 µs, against 3 µs for the
+    rest of the packet, measured here) and nothing of ours reads them; parsing on first
+    access keeps what paho would have given."""
+
+    __slots__ = ("_parsed", "_raw")
+
+    def __init__(self, raw: bytes) -> None:
+        self._raw = raw
+        self._parsed: Properties | None = None
+
+    def _real(self) -> Properties:
+        if self._parsed is None:
+            props = Properties(PacketTypes.PUBLISH)  # type: ignore[no-untyped-call]
+            props.unpack(self._raw)  # type: ignore[no-untyped-call]
+            self._parsed = props
+        return self._parsed
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._real(), name)
+
+    def __repr__(self) -> str:
+        return repr(self._real())
+
+
+_paho_decode_publish = paho_packet.decode_publish
+
+
+def _decode_publish(header: int, packet: bytes | bytearray, protocol: Any) -> Any:
+    """paho's `decode_publish`, with the MQTT 5 properties left unread (`_UnreadProperties`)."""
+    if protocol != MQTTProtocolVersion.MQTTv5:
+        return _paho_decode_publish(header, packet, protocol)
+    try:
+        qos = (header & 0x06) >> 1
+        pos = 2 + int.from_bytes(packet[0:2], "big")
+        topic = bytes(packet[2:pos])
+        mid = 0
+        if qos > 0:
+            mid = int.from_bytes(packet[pos : pos + 2], "big")
+            pos += 2
+        start, length, shift = pos, 0, 0
+        while True:
+            byte = packet[pos]
+            pos += 1
+            length |= (byte & 0x7F) << shift
+            shift += 7
+            if not byte & 0x80 or shift > 21:
+                break
+        props = _UnreadProperties(bytes(packet[start : pos + length]))
+        payload = bytes(packet[pos + length :])
+        if pos + length > len(packet):
+            raise IndexError("properties past the end of the packet")
+    except IndexError as exc:
+        raise MalformedPacket(str(exc)) from exc
+    return paho_packet.PublishPacket(
+        dup=bool(header & 0x08),
+        qos=qos,
+        retain=bool(header & 0x01),
+        topic=topic,
+        mid=mid,
+        properties=props,  # type: ignore[arg-type]
+        payload=payload,
+    )
+
+
+# paho reads it as `_packet.decode_publish` for every PUBLISH; the process's one MQTT adapter
+# is here, so is this.
+paho_packet.decode_publish = _decode_publish
 
 
 def unique_client_id(service: str) -> str:
