@@ -105,8 +105,14 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
     stop = EStop(arm="arm1", engaged=True, by="operator", reason="bench", t_ns=now_ns())
     async with make_bus(c, "twin_state", order, args) as t:
         await t.wait_connected(60)
-        await t.publish(TWIN_MODE, mode)
-        await t.publish(ARM_ESTOP, stop, arm="arm1")
+        # Acknowledged (stored on a quorum) before the fault, else "intact" would test nothing.
+        end = time.monotonic() + 60
+        while not (
+            await t.publish(TWIN_MODE, mode) and await t.publish(ARM_ESTOP, stop, arm="arm1")
+        ):
+            if time.monotonic() > end:
+                raise RuntimeError("the retained mode and e-stop were never acknowledged")
+            await asyncio.sleep(0.5)
     t_kill = float("inf")
     watched = {
         # Its main session on a survivor, its data session (the stream) on the victim.
