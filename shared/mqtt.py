@@ -18,17 +18,23 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import os
 import random
 import secrets
 import socket
-from collections.abc import Awaitable, Callable, Mapping
+import time
+from collections import deque
+from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Generic, Literal, Self, TypeVar, cast
 
 import aiomqtt
+from paho.mqtt import _packet as paho_packet
+from paho.mqtt.enums import MQTTProtocolVersion
+from paho.mqtt.exception import MalformedPacket
 from paho.mqtt.packettypes import PacketTypes
 from paho.mqtt.properties import Properties
 from pydantic import ValidationError
@@ -53,6 +59,78 @@ _NODELAY = (socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 _LANE_ORDER: dict[Lane, int] = {"safety": 0, "control": 1, "stream": 2, "data": 3}
 
 
+class _UnreadProperties:
+    """The MQTT 5 properties of a received PUBLISH, parsed only if someone reads them.
+
+    paho parses them for every message (a Properties object: ~45 µs, against 3 µs for the
+    rest of the packet, measured here) and nothing of ours reads them; parsing on first
+    access keeps what paho would have given."""
+
+    __slots__ = ("_parsed", "_raw")
+
+    def __init__(self, raw: bytes) -> None:
+        self._raw = raw
+        self._parsed: Properties | None = None
+
+    def _real(self) -> Properties:
+        if self._parsed is None:
+            props = Properties(PacketTypes.PUBLISH)  # type: ignore[no-untyped-call]
+            props.unpack(self._raw)  # type: ignore[no-untyped-call]
+            self._parsed = props
+        return self._parsed
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._real(), name)
+
+    def __repr__(self) -> str:
+        return repr(self._real())
+
+
+_paho_decode_publish = paho_packet.decode_publish
+
+
+def _decode_publish(header: int, packet: bytes | bytearray, protocol: Any) -> Any:
+    """paho's `decode_publish`, with the MQTT 5 properties left unread (`_UnreadProperties`)."""
+    if protocol != MQTTProtocolVersion.MQTTv5:
+        return _paho_decode_publish(header, packet, protocol)
+    try:
+        qos = (header & 0x06) >> 1
+        pos = 2 + int.from_bytes(packet[0:2], "big")
+        topic = bytes(packet[2:pos])
+        mid = 0
+        if qos > 0:
+            mid = int.from_bytes(packet[pos : pos + 2], "big")
+            pos += 2
+        start, length, shift = pos, 0, 0
+        while True:
+            byte = packet[pos]
+            pos += 1
+            length |= (byte & 0x7F) << shift
+            shift += 7
+            if not byte & 0x80 or shift > 21:
+                break
+        props = _UnreadProperties(bytes(packet[start : pos + length]))
+        payload = bytes(packet[pos + length :])
+        if pos + length > len(packet):
+            raise IndexError("properties past the end of the packet")
+    except IndexError as exc:
+        raise MalformedPacket(str(exc)) from exc
+    return paho_packet.PublishPacket(
+        dup=bool(header & 0x08),
+        qos=qos,
+        retain=bool(header & 0x01),
+        topic=topic,
+        mid=mid,
+        properties=props,  # type: ignore[arg-type]
+        payload=payload,
+    )
+
+
+# paho reads it as `_packet.decode_publish` for every PUBLISH; the process's one MQTT adapter
+# is here, so is this.
+paho_packet.decode_publish = _decode_publish
+
+
 def unique_client_id(service: str) -> str:
     """A client id no other process shares (a shared id makes the broker drop one of them)."""
     return f"{service[:40]}-{os.getpid()}-{secrets.token_hex(6)}"
@@ -71,8 +149,10 @@ class Bus:
 
     The status topic is `status/{identity}/{instance}`: `identity` is the broker user name
     (else the service name), which the ACL ties to the credential; `instance` tells processes
-    of one service apart (shards). `client_id` is random per process and published nowhere, so
-    no client can take over another's session by reusing its id.
+    of one service apart (shards). `client_id` is random and published nowhere, so no client
+    can take over another's session by reusing its id; unless one is given, every session
+    attempt draws a new one (a clustered broker may still be finishing an attempt given up on,
+    and would hold or refuse a second one with the same id).
     """
 
     def __init__(
@@ -91,6 +171,7 @@ class Bus:
         self.settings = settings
         self.site = settings.site
         self.identity = username or service
+        self._fixed_client_id = client_id
         self.client_id = client_id or unique_client_id(service)
         self._username = username
         self._password = password
@@ -99,6 +180,11 @@ class Bus:
         # topic → (lane, catalogue name): the inbox asks for every message it receives (and
         # for every one a flood supersedes), so the filters are matched once per topic.
         self._routes: dict[str, tuple[Lane | None, str]] = {}
+        # topic → the subscriptions it matches, each with the topic's parameters (None: not
+        # valid levels): matched and parsed once per topic, not for every message.
+        self._handlers: dict[str, list[tuple[_Subscription[Any], dict[str, str] | None]]] = {}
+        self._metric_children: dict[tuple[int, str], Any] = {}
+        self._topics: dict[tuple[object, ...], str] = {}  # (spec, params…) → its topic, checked
         self._hooks: list[Hook] = []
         self._client: aiomqtt.Client | None = None
         self._inflight: set[asyncio.Task[bool]] = set()
@@ -111,11 +197,23 @@ class Bus:
         self.inbox: Inbox | None = None
         self._addresses = settings.addresses()
         self._at = 0  # which of the addresses the next session tries
+        # (monotonic s, event, detail) of the last sessions: connect, connack, suback,
+        # first_message, lost — where a failover's time goes (benchmarks/cluster_failover.py).
+        self.timeline: deque[tuple[float, str, str]] = deque(maxlen=128)
+        self._first_pending = False
+        self._data_client: aiomqtt.Client | None = None
+        self._data_task: asyncio.Task[None] | None = None
 
     @property
     def broker(self) -> tuple[str, int]:
         """The broker this bus is (or will next be) connected to."""
         return self._addresses[self._at]
+
+    @property
+    def data_broker(self) -> tuple[str, int] | None:
+        """Where the data publish session is connected (`data_session`), else None."""
+        client = self._data_client
+        return None if client is None else (client._hostname, client._port)
 
     # -- registration -------------------------------------------------------------------
     def subscribe(
@@ -135,6 +233,7 @@ class Bus:
         topic_filter = spec.filter(site or self.site, **params)
         self._subs.append(_Subscription(spec, topic_filter, handler, observe))
         self._routes.clear()
+        self._handlers.clear()
         client = self._client
         if client is not None and self.connected.is_set():
             # Registered while connected: subscribe now (registrations made before the
@@ -146,6 +245,7 @@ class Bus:
         """Stop handling (and receiving) a filter registered with `subscribe`."""
         self._subs = [x for x in self._subs if x.filter != topic_filter]
         self._routes.clear()
+        self._handlers.clear()
         client = self._client
         if client is not None and self.connected.is_set():
             self._spawn(self._unsubscribe_late(client, topic_filter))
@@ -185,21 +285,63 @@ class Bus:
 
     async def publish_raw(self, spec: TopicSpec[Any], data: bytes, **params: str) -> bool:
         """Publish bytes on a catalogue topic (benchmarks, fault-injection tests)."""
-        topic = spec.topic(self.site, **params)
+        key = (spec.name, *params.items()) if len(params) < 3 else None
+        topic = self._topics.get(key) if key is not None else None
+        if topic is None:
+            topic = spec.topic(self.site, **params)  # checks every level
+            if key is not None:
+                if len(self._topics) >= 4 * self.settings.inbox_data_topics_max:
+                    self._topics.clear()
+                self._topics[key] = topic
         client = self._client
         if client is None or not self.connected.is_set():
             metrics.DROPPED.labels(self.service, spec.name, "disconnected").inc()
             return False
+        if spec.qos == 0 and not spec.retain and self._data_client is not None:
+            client = self._data_client  # never behind a publish the broker stores first
         props = _props(spec.expiry_s) if self.settings.protocol == "5" else None
+        if spec.qos == 0:
+            return self._publish_qos0(client, spec, topic, data, props)
         try:
-            await client.publish(topic, data, qos=spec.qos, retain=spec.retain, properties=props)
+            await client.publish(
+                topic,
+                data,
+                qos=spec.qos,
+                retain=spec.retain,
+                properties=props,
+                timeout=self.settings.timeout_s,
+            )
         except aiomqtt.MqttError as exc:
             metrics.DROPPED.labels(self.service, spec.name, "publish_failed").inc()
             self._sampled(logging.WARNING, "publish_failed", spec.name, topic=topic, error=str(exc))
             return False
         finally:
             _raise_if_cancelling()
-        metrics.PUBLISHED.labels(self.service, spec.name).inc()
+        self._child(metrics.PUBLISHED, spec.name).inc()
+        return True
+
+    def _publish_qos0(
+        self,
+        client: aiomqtt.Client,
+        spec: TopicSpec[Any],
+        topic: str,
+        data: bytes,
+        props: Properties | None,
+    ) -> bool:
+        """QoS 0 goes to paho's queue and on: nothing ever acknowledges it, and aiomqtt's
+        wait for the socket write (an event and a task per message, ~100 µs) bought nothing
+        but a stall of the stream on a dead socket. The queue is bounded: past
+        `publish_inflight_max`·4 packets not yet written the message is dropped, counted."""
+        paho = client._client
+        if len(paho._out_packet) >= self.settings.publish_inflight_max * 4:
+            metrics.DROPPED.labels(self.service, spec.name, "queue_full").inc()
+            return False
+        info = paho.publish(topic, data, qos=0, retain=spec.retain, properties=props)
+        if info.rc != 0:  # MQTT_ERR_SUCCESS; NO_CONN when the socket just went
+            metrics.DROPPED.labels(self.service, spec.name, "publish_failed").inc()
+            self._sampled(logging.WARNING, "publish_failed", spec.name, topic=topic, rc=info.rc)
+            return False
+        self._child(metrics.PUBLISHED, spec.name).inc()
         return True
 
     def _spawn(self, coro: Awaitable[Any]) -> None:
@@ -214,6 +356,8 @@ class Bus:
         self._owner = asyncio.current_task()
         self._task = asyncio.create_task(self._run(), name=f"{self.service}.mqtt")
         self._task.add_done_callback(self._on_run_done)
+        if self.settings.data_session:
+            self._data_task = asyncio.create_task(self._run_data(), name=f"{self.service}.pub")
         return self
 
     async def __aexit__(
@@ -224,6 +368,10 @@ class Bus:
     ) -> None:
         task = self._task
         assert task is not None
+        data_task = self._data_task
+        if data_task is not None:
+            data_task.cancel()
+            await asyncio.wait({data_task}, timeout=2.0)
         while not task.done():
             # Again if need be: Python 3.11's wait_for can swallow a cancel (see below).
             task.cancel()
@@ -256,9 +404,11 @@ class Bus:
             try:
                 await self._session()
             except aiomqtt.MqttCodeError as exc:
+                self._mark("lost", str(exc))
                 self._check_refused(exc)
                 event(log, logging.WARNING, "mqtt_session_lost", error=str(exc))
             except aiomqtt.MqttError as exc:
+                self._mark("lost", str(exc))
                 event(log, logging.WARNING, "mqtt_session_lost", error=str(exc))
             finally:
                 self._client = None
@@ -317,49 +467,99 @@ class Bus:
         if reason != "superseded":  # latest-wins is the design, not an event
             self._sampled(logging.WARNING, "message_dropped", name, reason, topic=topic)
 
-    async def _session(self) -> None:
+    def _mark(self, what: str, detail: str = "") -> None:
+        self.timeline.append((time.monotonic(), what, detail))
+
+    def _socket_options(self) -> list[tuple[int, int, int]]:
+        """No Nagle; TCP keepalive after keepalive_s idle and a user timeout, so a broker
+        that vanished without a reset (a dead host, a cut link) is noticed in seconds."""
         s = self.settings
-        host, port = self.broker
-        inbox = self._new_inbox()
+        opts = [_NODELAY, (socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)]
+        for name, value in (
+            ("TCP_KEEPIDLE", s.keepalive_s),
+            ("TCP_KEEPINTVL", max(1, s.keepalive_s // 3)),
+            ("TCP_KEEPCNT", 3),
+            ("TCP_USER_TIMEOUT", int(s.tcp_user_timeout_s * 1000)),
+        ):
+            option = getattr(socket, name, None)  # Linux; not every platform has them all
+            if option is not None and value > 0:
+                opts.append((socket.IPPROTO_TCP, option, value))
+        return opts
+
+    def _new_client(
+        self,
+        host: str,
+        port: int,
+        client_id: str,
+        will: aiomqtt.Will | None,
+        inbox: Inbox | None,
+    ) -> aiomqtt.Client:
+        s = self.settings
         client = aiomqtt.Client(
             host,
             port,
             username=self._username,
             password=self._password,
-            identifier=self.client_id,
+            identifier=client_id,
             protocol=aiomqtt.ProtocolVersion.V5
             if s.protocol == "5"
             else aiomqtt.ProtocolVersion.V311,
-            will=aiomqtt.Will(
-                STATUS.topic(self.site, service=self.identity, instance=self.instance),
-                self._status("offline").to_json(),
-                qos=STATUS.qos,
-                retain=True,
-            ),
+            will=will,
             keepalive=s.keepalive_s,
-            timeout=s.timeout_s,
-            socket_options=[_NODELAY],
+            # aiomqtt's default timeout bounds the CONNACK (and our one SUBSCRIBE); publishes
+            # pass their own (timeout_s), so a short connect timeout for fast failover does
+            # not shorten the wait for a QoS 1 acknowledgement.
+            timeout=s.connect_timeout_s,
+            socket_options=self._socket_options(),
             tls_params=aiomqtt.TLSParameters(ca_certs=str(s.ca_file) if s.ca_file else None)
             if s.tls
             else None,
             # aiomqtt builds its queue with this; ours is bounded and prioritized.
-            queue_type=cast("type[asyncio.Queue[aiomqtt.Message]]", lambda maxsize=0: inbox),
+            queue_type=None
+            if inbox is None
+            else cast("type[asyncio.Queue[aiomqtt.Message]]", lambda maxsize=0: inbox),
             max_queued_outgoing_messages=s.publish_inflight_max * 4,
         )
-        async with client:
+        client._client.connect_timeout = s.connect_timeout_s  # the TCP connect
+        # paho logs every packet at DEBUG through aiomqtt's logger: ~10 µs a message even when
+        # nobody listens (the level check is paid per call). Our own events say what matters.
+        client._client.disable_logger()
+        return client
+
+    async def _session(self) -> None:
+        host, port = self.broker
+        inbox = self._new_inbox()
+        if self._fixed_client_id is None and self.timeline:
+            self.client_id = unique_client_id(self.service)
+        will = aiomqtt.Will(
+            STATUS.topic(self.site, service=self.identity, instance=self.instance),
+            self._status("offline").to_json(),
+            qos=STATUS.qos,
+            retain=True,
+        )
+        client = self._new_client(host, port, self.client_id, will, inbox)
+        self._mark("connect", f"{host}:{port}")
+        async with _entered(client):
+            self._mark("connack", f"{host}:{port}")
             self._client = client
             self.inbox = inbox
             if self.sessions:
                 metrics.RECONNECTS.labels(self.service).inc()
             self.sessions += 1
-            filters = list(dict.fromkeys((x.filter, x.spec.qos) for x in self._subs))
+            filters = list(dict.fromkeys((x.filter, self._sub_qos(x.spec)) for x in self._subs))
             if filters:
                 _check_granted(filters, await client.subscribe(filters))
+                self._mark("suback", f"{len(filters)} filters")
+            self._first_pending = True
             self.connected.set()
             metrics.CONNECTED.labels(self.service).set(1)
-            await self.publish(
+            # Not awaited: at QoS 1 a cluster node electing its JetStream leaders may take
+            # seconds to acknowledge, and the messages already flowing must not wait for it.
+            self.publish_soon(
                 STATUS, self._status("online"), service=self.identity, instance=self.instance
             )
+            if self._gave_up_on_attempts():
+                self._spawn(self._say_online_again(client))
             event(
                 log,
                 logging.INFO,
@@ -388,6 +588,66 @@ class Bus:
                 await asyncio.shield(self._say_offline(client))
                 raise asyncio.CancelledError from None
 
+    async def _run_data(self) -> None:
+        """The data publish session (`data_session`): QoS 0, not retained messages only, no
+        subscriptions, no will. A broker that stores retained and QoS 1 messages before it
+        reads on (nats-server: a JetStream write, seconds while a killed node's leaders are
+        re-elected) would otherwise hold a glove's samples behind the service's own status.
+        It starts one broker after the main session's, so one node lost takes one of them."""
+        n = len(self._addresses)
+        at = (self._at + 1) % n
+        attempt = 0
+        while True:
+            host, port = self._addresses[at]
+            client = self._new_client(host, port, unique_client_id(self.service), None, None)
+            self._mark("data_connect", f"{host}:{port}")
+            try:
+                async with _entered(client):
+                    self._mark("data_connack", f"{host}:{port}")
+                    self._data_client = client
+                    attempt = 0
+                    async for _ in client.messages:  # none; raises when the session drops
+                        pass
+            except aiomqtt.MqttCodeError as exc:
+                self._mark("data_lost", str(exc))
+                rc = getattr(exc.rc, "value", exc.rc)
+                if rc in _REFUSED:
+                    event(log, logging.ERROR, "mqtt_data_session_refused", error=str(exc))
+                    return  # the main session carries everything
+            except aiomqtt.MqttError as exc:
+                self._mark("data_lost", str(exc))
+            finally:
+                self._data_client = None
+            at = (at + 1) % n
+            if at == (self._at + 1) % n:
+                attempt += 1
+            delay = random.uniform(
+                0, min(self.settings.backoff_cap_s, self.settings.backoff_base_s * 1.5**attempt)
+            )
+            await asyncio.sleep(delay if attempt else self.settings.backoff_base_s / 5)
+
+    def _sub_qos(self, spec: TopicSpec[Any]) -> int:
+        return min(spec.qos, self.settings.subscribe_qos_max)
+
+    def _gave_up_on_attempts(self) -> bool:
+        """Whether a connect attempt since the last working session timed out."""
+        for _, what, detail in reversed(self.timeline):
+            if what == "first_message":
+                return False
+            if what == "lost" and "timed out" in detail:
+                return True
+        return False
+
+    async def _say_online_again(self, client: aiomqtt.Client) -> None:
+        """A broker may finish a CONNECT that we gave up on and, finding the socket closed,
+        fire its will (`offline`, retained) after our `online`: say it again once that
+        window has passed. Receivers also ignore a status older than one they have."""
+        await asyncio.sleep(self.settings.connect_timeout_s + 5.0)
+        if self._client is client and self.connected.is_set():
+            await self.publish(
+                STATUS, self._status("online"), service=self.identity, instance=self.instance
+            )
+
     async def _drain_data(self, inbox: Inbox) -> None:
         while True:
             message = await inbox.get_data()
@@ -395,12 +655,19 @@ class Bus:
             _raise_if_cancelling()
 
     async def _subscribe_late(self, client: aiomqtt.Client, topic_filter: str, qos: int) -> None:
+        qos = min(qos, self.settings.subscribe_qos_max)
         with contextlib.suppress(aiomqtt.MqttError):
-            await client.subscribe(topic_filter, qos=qos)
+            granted = await client.subscribe(topic_filter, qos=qos, timeout=self.settings.timeout_s)
+            try:
+                _check_granted([(topic_filter, qos)], granted)
+            except aiomqtt.MqttError as exc:
+                # Deaf to this filter until the next session: say so (a node electing its
+                # leaders, or a permission the broker does not give this user).
+                event(log, logging.WARNING, "mqtt_subscription_refused", error=str(exc))
 
     async def _unsubscribe_late(self, client: aiomqtt.Client, topic_filter: str) -> None:
         with contextlib.suppress(aiomqtt.MqttError):
-            await client.unsubscribe(topic_filter)
+            await client.unsubscribe(topic_filter, timeout=self.settings.timeout_s)
 
     async def _say_offline(self, client: aiomqtt.Client) -> None:
         with contextlib.suppress(aiomqtt.MqttError):
@@ -427,16 +694,28 @@ class Bus:
             )
             raise AuthRefused(self.service, self.broker[0], self.broker[1], str(exc))
 
+    def _handlers_of(
+        self, topic: str, t: aiomqtt.Topic
+    ) -> list[tuple[_Subscription[Any], dict[str, str] | None]]:
+        got = self._handlers.get(topic)
+        if got is None:
+            got = [(sub, sub.spec.parse(topic)) for sub in self._subs if t.matches(sub.filter)]
+            if len(self._handlers) >= 2 * self.settings.inbox_data_topics_max:
+                self._handlers.clear()  # topics come from the broker: bound what is remembered
+            self._handlers[topic] = got
+        return got
+
     async def _dispatch(self, topic: str, message: aiomqtt.Message) -> None:
+        if self._first_pending:
+            self._first_pending = False
+            self._mark("first_message", topic)
         raw = message.payload
         data = raw if isinstance(raw, bytes | bytearray) else str(raw).encode()
-        for sub in self._subs:
-            if not message.topic.matches(sub.filter):
-                continue
-            params = sub.spec.parse(topic)
-            if params is None:
+        for sub, parsed in self._handlers_of(topic, message.topic):
+            if parsed is None:
                 self._reject(sub.spec, topic, "bad_topic", "topic levels not valid")
                 continue
+            params = dict(parsed)  # a handler may keep or change it
             try:
                 payload = sub.spec.model.model_validate_json(data)
             except ValidationError as exc:
@@ -452,7 +731,7 @@ class Bus:
                 else:
                     self._reject(sub.spec, topic, reason, detail)
                 continue
-            metrics.RECEIVED.labels(self.service, sub.spec.name).inc()
+            self._child(metrics.RECEIVED, sub.spec.name).inc()
             try:
                 await sub.handler(payload, params)
             except asyncio.CancelledError:
@@ -477,8 +756,16 @@ class Bus:
             return "stale", f"{age_ms:.1f} ms old (limit {s.max_age_ms:g} ms)"
         if -age_ms > s.max_future_ms:
             return "from_future", f"stamped {-age_ms:.0f} ms ahead of now"
-        metrics.INPUT_AGE.labels(self.service, sub.spec.name).observe(max(0.0, age_ms) / 1e3)
+        self._child(metrics.INPUT_AGE, sub.spec.name).observe(max(0.0, age_ms) / 1e3)
         return None
+
+    def _child(self, metric: Any, topic_name: str) -> Any:
+        """`metric.labels(service, topic)`, looked up once (per message it is measurable)."""
+        key = (id(metric), topic_name)
+        child = self._metric_children.get(key)
+        if child is None:
+            child = self._metric_children[key] = metric.labels(self.service, topic_name)
+        return child
 
     def _reject(self, spec: TopicSpec[Any], topic: str, reason: str, detail: str) -> None:
         metrics.REJECTED.labels(self.service, spec.name, reason).inc()
@@ -508,9 +795,78 @@ class Bus:
         """Whether TCP_NODELAY is set on the live socket (False when not connected)."""
         client = self._client
         sock = client._client.socket() if client is not None else None
+        if isinstance(sock, _ReadAhead):
+            sock = sock.raw
         if not isinstance(sock, socket.socket):
             return False
         return bool(sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+
+
+@contextlib.asynccontextmanager
+async def _entered(client: aiomqtt.Client) -> AsyncIterator[aiomqtt.Client]:
+    """`async with client`, except that a connect that fails or times out also closes its
+    socket (aiomqtt leaves it open, with its reader on the loop, when the CONNACK is late)."""
+    try:
+        await client.__aenter__()
+    except BaseException:
+        with contextlib.suppress(Exception):
+            client._client._sock_close()
+        raise
+    sock = client._client._sock
+    if sock is not None and not isinstance(sock, _ReadAhead):
+        # Up to here paho read exactly what it parsed, so nothing is left behind.
+        client._client._sock = _ReadAhead(sock)
+    try:
+        yield client
+    except BaseException as exc:
+        await client.__aexit__(type(exc), exc, exc.__traceback__)
+        raise
+    await client.__aexit__(None, None, None)
+
+
+class _ReadAhead:
+    """paho reads a packet in three or four `recv`s (the type byte, each length byte, the
+    rest) and aiomqtt one packet per event-loop turn: at 10,000 messages a second that is
+    40,000 system calls and 10,000 loop turns, the largest cost of receiving. This socket
+    reads up to 64 KiB at once and serves paho's small reads from it; `pending()` (which
+    aiomqtt asks, as of TLS sockets) makes aiomqtt parse all that was read in one turn.
+    One read-ahead per turn: a packet cut at its end is finished with plain reads, so a
+    stream that never pauses cannot keep the loop in the reader."""
+
+    __slots__ = ("_buf", "_pos", "_sock", "_turn_done")
+
+    def __init__(self, sock: Any) -> None:
+        self._sock = sock
+        self._buf = b""
+        self._pos = 0
+        self._turn_done = True  # the last `pending()` said 0: the next read starts a turn
+
+    def recv(self, n: int) -> bytes:
+        if self._pos == len(self._buf):
+            if not self._turn_done:
+                return bytes(self._sock.recv(n))  # the rest of a packet cut at the end
+            self._turn_done = False
+            data: bytes = self._sock.recv(max(n, 65536))  # raises as before when none is there
+            if len(data) <= n:
+                return data  # b"" at the end of the stream
+            self._buf, self._pos = data, 0
+        out = self._buf[self._pos : self._pos + n]
+        self._pos += len(out)
+        return out
+
+    def pending(self) -> int:
+        inner = int(self._sock.pending()) if hasattr(self._sock, "pending") else 0
+        left = len(self._buf) - self._pos + inner
+        if not left:
+            self._turn_done = True
+        return left
+
+    @property
+    def raw(self) -> Any:
+        return self._sock
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._sock, name)
 
 
 def _raise_if_cancelling() -> None:
@@ -535,11 +891,16 @@ def _check_granted(filters: list[tuple[str, int]], granted: Any) -> None:
         raise aiomqtt.MqttError(f"subscription refused for {refused}")
 
 
+@functools.cache
 def _props(expiry_s: int | None) -> Properties | None:
+    """One Properties per expiry, shared by every publish (paho only reads it), packed once:
+    paho packs the properties of every publish again (~25 µs), the same bytes each time."""
     if expiry_s is None:
         return None
     props = Properties(PacketTypes.PUBLISH)  # type: ignore[no-untyped-call]
     props.MessageExpiryInterval = expiry_s
+    packed = props.pack()  # type: ignore[no-untyped-call]
+    object.__setattr__(props, "pack", lambda: packed)  # its __setattr__ admits properties only
     return props
 
 

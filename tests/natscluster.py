@@ -3,10 +3,15 @@
 NATS speaks MQTT 3.1.1 and keeps retained messages, sessions and QoS 1 state in JetStream
 streams; with `stream_replicas: 3` they are replicated to every node, so losing one node
 loses no retained safety state (docs/scaling.md compares it with RabbitMQ's MQTT plugin).
+Each node's config is the shipped one: `nats/node.conf.in` filled in, with the users and
+their catalogue permissions beside it (`docgen.nats_authorization`, what `greentwin nats-auth`
+writes).
 """
 
 from __future__ import annotations
 
+import re
+import secrets
 import shutil
 import signal
 import socket
@@ -15,9 +20,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from services.stack.docgen import nats_authorization
 from shared.settings import BusSettings
 
 NATS = shutil.which("nats-server")
+TEMPLATE = Path(__file__).resolve().parents[1] / "nats" / "node.conf.in"
 
 
 def _free_ports(n: int) -> list[int]:
@@ -48,47 +55,67 @@ class NatsCluster:
 
     root: Path
     users: dict[str, str]
+    mqtt_extra: str = ""  # lines added to every node's mqtt block (benchmarks try settings)
     nodes: list[NatsNode] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         ports = _free_ports(12)
         for i in range(3):
             client, cluster, mqtt, monitor = ports[i * 4 : i * 4 + 4]
-            node = NatsNode(
-                f"n{i + 1}", client, cluster, mqtt, monitor, self.root / f"n{i + 1}.conf"
-            )
+            node = NatsNode(f"n{i + 1}", client, cluster, mqtt, monitor, self.root)
             self.nodes.append(node)
         routes = ", ".join(f"nats-route://127.0.0.1:{n.cluster}" for n in self.nodes)
-        users = ", ".join(f'{{user: "{u}", password: "{p}"}}' for u, p in self.users.items())
+        template = TEMPLATE.read_text()
         for n in self.nodes:
-            store = self.root / n.name
+            folder = self.root / n.name
+            store = folder / "jetstream"
             store.mkdir(parents=True, exist_ok=True)
-            n.conf.write_text(
-                f"server_name: {n.name}\n"
-                f"listen: 127.0.0.1:{n.client}\n"
-                f"http: 127.0.0.1:{n.monitor}\n"
-                f"jetstream {{ store_dir: {store}, max_mem: 64M, max_file: 256M }}\n"
-                f"cluster {{ name: greentwin, listen: 127.0.0.1:{n.cluster},"
-                f" routes: [{routes}] }}\n"
-                f"mqtt {{ listen: 127.0.0.1:{n.mqtt}, stream_replicas: 3 }}\n"
-                f"authorization {{ users: [{users}] }}\n"
-            )
+            fields = {
+                "NAME": n.name,
+                "HOST": "127.0.0.1",
+                "CLIENT_PORT": str(n.client),
+                "CLUSTER_PORT": str(n.cluster),
+                "MQTT_PORT": str(n.mqtt),
+                "MONITOR_PORT": str(n.monitor),
+                "ROUTES": routes,
+                "STORE_DIR": str(store),
+            }
+            conf = template
+            for key, value in fields.items():
+                conf = conf.replace(f"@{key}@", value)
+            if self.mqtt_extra:
+                conf = conf.replace(
+                    "  stream_replicas: 3\n", f"  stream_replicas: 3\n  {self.mqtt_extra}\n"
+                )
+            assert not re.search(r"@[A-Z_]+@", conf), "a field of nats/node.conf.in is unset"
+            n.conf = folder / "node.conf"
+            n.conf.write_text(conf)
+            auth = folder / "authorization.conf"
+            auth.write_text(nats_authorization(self.users))
+            auth.chmod(0o600)
 
     @property
     def brokers(self) -> list[str]:
         return [f"127.0.0.1:{n.mqtt}" for n in self.nodes]
 
     def bus_settings(self, site: str, **overrides: object) -> BusSettings:
-        return BusSettings(
-            brokers=self.brokers,
-            site=site,
-            protocol="3.1.1",  # NATS's MQTT is 3.1.1: no message expiry
-            backoff_base_s=0.2,
-            backoff_cap_s=1.0,
-            keepalive_s=5,
-            timeout_s=5.0,
-            **overrides,  # type: ignore[arg-type]
-        )
+        fields: dict[str, object] = {
+            "brokers": self.brokers,
+            "site": site,
+            "protocol": "3.1.1",  # NATS's MQTT is 3.1.1: no message expiry
+            "backoff_base_s": 0.2,
+            "backoff_cap_s": 1.0,
+            "keepalive_s": 5,
+            "timeout_s": 5.0,
+            # A connect attempt past 1 s is a node still electing its JetStream leaders: try
+            # the next; subscriptions at QoS 0 need no JetStream consumer; the data is
+            # published on a session of its own, never behind a JetStream write
+            # (docs/scaling.md).
+            "connect_timeout_s": 1.0,
+            "subscribe_qos_max": 0,
+            "data_session": True,
+        }
+        return BusSettings(**{**fields, **overrides})  # type: ignore[arg-type]
 
     def _spawn(self, n: NatsNode) -> None:
         assert NATS is not None
@@ -116,6 +143,14 @@ class NatsCluster:
                     pass
                 if time.monotonic() > end:
                     raise TimeoutError(f"NATS node {n.name} not ready: {self.log_tail(n)}")
+                time.sleep(0.2)
+            # A node builds its MQTT state (the session manager: lookups of the MQTT streams,
+            # its own consumer of retained messages) on its first MQTT connection. Done now,
+            # not when clients fail over to it while a killed node's leaders are re-elected.
+            user, password = next(iter(self.users.items()))
+            while not mqtt_session_ok("127.0.0.1", n.mqtt, user, password):
+                if time.monotonic() > end:
+                    raise TimeoutError(f"NATS node {n.name}: no MQTT session: {self.log_tail(n)}")
                 time.sleep(0.2)
 
     def kill(self, i: int) -> None:
@@ -147,3 +182,24 @@ class NatsCluster:
             if path.exists()
             else ""
         )
+
+
+def mqtt_session_ok(host: str, port: int, user: str, password: str, timeout: float = 5.0) -> bool:
+    """One MQTT 3.1.1 CONNECT (clean session) answered by an accepting CONNACK."""
+
+    def field(b: bytes) -> bytes:
+        return len(b).to_bytes(2, "big") + b
+
+    body = field(b"MQTT") + bytes([4, 0xC2]) + (10).to_bytes(2, "big")
+    body += field(f"ready-{secrets.token_hex(6)}".encode()) + field(user.encode())
+    body += field(password.encode())
+    assert len(body) < 128
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as s:
+            s.settimeout(timeout)
+            s.sendall(bytes([0x10, len(body)]) + body)
+            ack = s.recv(4)
+            s.sendall(b"\xe0\x00")  # DISCONNECT
+    except OSError:
+        return False
+    return len(ack) == 4 and ack[0] == 0x20 and ack[3] == 0
