@@ -385,9 +385,15 @@ async def test_bad_bus_input_is_counted_and_the_twin_goes_on(
     glove = await make_bus("glove", user="glove_ingest")
     hand = HandAngles(thumb=1, index=2, middle=3, ring=4, little=5, palm_x=0, palm_y=0)
     good = GloveSample(glove="g1", seq=7, t_sense_ns=now_ns(), hand=hand, source="replay")
-    for bad in (b"{not json", b'{"v": 1}', good.to_json().replace(b'"thumb":1.0', b'"thumb":99.0')):
+    bads = (b"{not json", b'{"v": 1}', good.to_json().replace(b'"thumb":1.0', b'"thumb":99.0'))
+    for n, bad in enumerate(bads, 1):
+        # One at a time: the input is latest-wins, so a burst would be superseded unread.
         await glove.publish_raw(GLOVE_SAMPLE, bad, glove="g1")
-    await glove.publish(GLOVE_SAMPLE, good, glove="g1")
+        async with asyncio.timeout(5):
+            while rejected() < before + n:
+                await asyncio.sleep(0.01)
+    fresh = good.model_copy(update={"t_sense_ns": now_ns()})  # within the 100 ms age limit
+    await glove.publish(GLOVE_SAMPLE, fresh, glove="g1")
     async with twin.client(VIEWER) as c, asyncio.timeout(5):
         while not (await c.get("/api/v1/state")).json()["hands"]:
             await asyncio.sleep(0.05)
