@@ -7,7 +7,13 @@ arm commander at command time plus its actuation latency. The polyline sampled i
 
     the newest real sample, at its sense time, then every predicted point after it
 
-(points at or before the real sample are superseded by it). Between two knots the angles are
+(points at or before the real sample are superseded by it). A prediction made from an older
+sample than the newest real one (the sample reached the consumer before the prediction made
+from it) is its predicted *motion* after that sample, applied from where the hand really is:
+its points are shifted by the newest sample minus the trajectory's own value at the sample's
+instant. Taking its points as they are would draw a kink — from the new sample back to a
+path that started from an older one — and at a jump (a new take in a replay, a restart) a
+swing back to where the hand was. Between two knots the angles are
 interpolated linearly, the palm's two tilts on the circle (179° → −179° passes through 180°,
 not 0°). Outside the knots the value is clamped to the nearest one for at most
 `max_before_ns` / `max_after_ns` — never extrapolated beyond the last point — and farther out
@@ -46,7 +52,8 @@ class Sampled:
 
 def knots(real: GloveSample | None, prediction: Prediction | None) -> list[tuple[int, FloatArray]]:
     """The polyline to sample: the real sample at its sense time, then the prediction's
-    points after it. A prediction of another glove than the real sample's is ignored."""
+    points after it (shifted onto the real sample when the prediction's base is older, see
+    the module). A prediction of another glove than the real sample's is ignored."""
     out: list[Knot] = []
     t_real = -1
     if real is not None:
@@ -54,11 +61,27 @@ def knots(real: GloveSample | None, prediction: Prediction | None) -> list[tuple
         out.append((t_real, real.hand.as_array()))
         if prediction is not None and prediction.glove != real.glove:
             prediction = None
-    if prediction is not None:
-        out += [
-            (p.t_target_ns, p.hand.as_array()) for p in prediction.points if p.t_target_ns > t_real
-        ]
-    return out
+    if prediction is None:
+        return out
+    points = [(p.t_target_ns, p.hand.as_array()) for p in prediction.points]
+    after = [(t, a) for t, a in points if t > t_real]
+    if real is None or not after or prediction.t_sense_ns >= t_real:
+        return out + after
+    # An older base: the trajectory's own value at the real sample's instant (its first
+    # point when the sample came sooner than one step after the base), then the shift.
+    own = sample_knots(points, t_real, max_before_ns=t_real, max_after_ns=0)
+    if own is None:
+        return out
+    shift = out[0][1] - own[0]
+    shift[list(TILTS)] = wrap_deg(shift[list(TILTS)])
+    return out + [(t, _bounded(a + shift)) for t, a in after]
+
+
+def _bounded(a: FloatArray) -> FloatArray:
+    """Inside the message bounds, the tilts wrapped."""
+    out = a.copy()
+    out[list(TILTS)] = wrap_deg(out[list(TILTS)])
+    return np.clip(out, _LO, _HI)
 
 
 def wrap_deg(x: FloatArray) -> FloatArray:

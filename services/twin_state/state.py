@@ -270,6 +270,7 @@ class TwinModel:
             predicted=pred,
             predicted_horizon_ms=h.predicted.horizon_ms if h.predicted else None,
             predicted_t_target_ns=h.predicted.t_target_ns if h.predicted else None,
+            predicted_t_sense_ns=h.predicted.t_sense_ns if h.predicted else None,
             trajectory=h.predicted.points if h.predicted else (),
             correction_deg=None if h.correction_deg is None else round(h.correction_deg, 4),
             real_pose=hand_pose(real) if real else None,

@@ -74,6 +74,12 @@ class HandView(Message):
     )
     real_t_sense_ns: TimestampNs | None = Field(default=None, description="of the real sample")
     predicted_t_target_ns: TimestampNs | None = None
+    predicted_t_sense_ns: TimestampNs | None = Field(
+        default=None,
+        description="the sense instant of the sample the trajectory was predicted from (its "
+        "base); when older than real_t_sense_ns the trajectory is sampled shifted onto the real "
+        "sample (shared/trajectory.py)",
+    )
     real_pose: HandPose | None = None
     predicted_pose: HandPose | None = None
     correction_deg: float | None = Field(

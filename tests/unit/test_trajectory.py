@@ -85,10 +85,11 @@ def test_before_the_first_knot_it_is_clamped_then_too_old() -> None:
 def test_a_newer_real_sample_supersedes_the_points_before_it() -> None:
     old = real(T0, seq=10, thumb=0.0)
     p = prediction(old, [hand(thumb=10.0), hand(thumb=20.0), hand(thumb=30.0)])
-    new = real(T0 + 50 * MS, seq=11, thumb=40.0)  # later than two points, and far off them
+    new = real(T0 + 50 * MS, seq=11, thumb=20.0)  # later than two points, and off them
     assert [t for t, _ in knots(new, p)] == [T0 + 50 * MS, T0 + 60 * MS]
-    assert sample_at(T0 + 50 * MS, new, p).hand.thumb == 40.0  # type: ignore[union-attr]
-    assert sample_at(T0 + 55 * MS, new, p).hand.thumb == pytest.approx(35.0)  # type: ignore[union-attr]
+    assert sample_at(T0 + 50 * MS, new, p).hand.thumb == 20.0  # type: ignore[union-attr]
+    # the older trajectory's motion after the new sample (+5° by T0 + 60 ms), from it
+    assert sample_at(T0 + 55 * MS, new, p).hand.thumb == pytest.approx(22.5)  # type: ignore[union-attr]
     # once the real sample is past every point, the trajectory has nothing to add
     newest = real(T0 + 80 * MS, seq=13, thumb=1.0)
     got = sample_at(T0 + 90 * MS, newest, p)
@@ -149,3 +150,55 @@ def test_the_result_stays_inside_the_message_bounds() -> None:
         assert got is not None
         a = got.hand.as_array()
         assert np.all(a >= lo) and np.all(a <= hi), dict(zip(JOINTS, a, strict=True))
+
+
+def test_a_trajectory_from_an_older_sample_is_its_motion_from_the_newest_sample() -> None:
+    """The newest sample reached the consumer before the prediction made from it: the held
+    prediction is one sample older. Its points are not mixed in as they are (a kink from the
+    new sample back onto the old path); the path is shifted to start at the new sample."""
+    base = real(T0, seq=10, thumb=0.0)
+    ramp = prediction(base, [hand(thumb=5.0 * k) for k in range(1, 6)])  # 0.25°/ms
+    new = real(T0 + 20 * MS, seq=11, thumb=9.0)  # 4° ahead of where the path said
+    ks = knots(new, ramp)
+    assert [t for t, _ in ks] == [T0 + 20 * MS * k for k in range(1, 6)]
+    assert [a[0] for _, a in ks] == pytest.approx([9.0, 14.0, 19.0, 24.0, 29.0])
+    for dt, want in ((20, 9.0), (30, 11.5), (45, 15.25), (60, 19.0)):
+        got = sample_at(T0 + dt * MS, new, ramp)
+        assert got is not None and got.hand.thumb == pytest.approx(want), dt
+        assert got.hand.index == pytest.approx(want / 2) and got.hand.little == 45.0
+    # the same prediction with its own base sample: the points as they are
+    assert [a[0] for _, a in knots(base, ramp)] == pytest.approx([0, 5, 10, 15, 20, 25])
+    # a prediction from a newer sample than the real one held: its points as they are
+    newer = prediction(real(T0 + 40 * MS, seq=12), [hand(thumb=7.0)])
+    assert [a[0] for _, a in knots(new, newer)] == pytest.approx([9.0, 7.0])
+
+
+def test_after_a_jump_the_old_trajectory_never_swings_back() -> None:
+    """A replay's new take (or a restart): the newest sample is far from where the older
+    trajectory goes; shown stays by the new sample (plus the old path's small motion)."""
+    old = real(T0, seq=10, thumb=5.0, palm_x=-4.0, palm_y=0.0)
+    p = prediction(old, [hand(thumb=5.0, palm_x=-4.0 + k, palm_y=0.0) for k in range(1, 6)])
+    jump = real(T0 + 20 * MS, seq=12, thumb=30.0, palm_x=137.0, palm_y=62.0)
+    for dt in range(20, 101, 5):
+        got = sample_at(T0 + dt * MS, jump, p)
+        assert got is not None
+        assert abs(got.hand.palm_x - 137.0) <= 4.0 and abs(got.hand.palm_y - 62.0) < 1e-9
+        assert got.hand.thumb == pytest.approx(30.0)
+
+
+def test_the_shift_takes_the_palm_tilts_the_short_way_and_keeps_them_in_range() -> None:
+    base = real(T0, seq=10, palm_x=170.0, palm_y=10.0)
+    # the roll turns on through ±180°, 4° a sample
+    p = prediction(
+        base, [hand(palm_x=(170.0 + 4 * k + 180) % 360 - 180, palm_y=10.0) for k in range(1, 5)]
+    )
+    new = real(T0 + 20 * MS, seq=11, palm_x=-178.0, palm_y=10.0)  # the path said 174: 8° on
+    rolls = [a[5] for _, a in knots(new, p)]
+    assert rolls == pytest.approx([-178.0, -174.0, -170.0, -166.0])
+    got = sample_at(T0 + 30 * MS, new, p)
+    assert got is not None and got.hand.palm_x == pytest.approx(-176.0)
+    # fingers shifted past their range are held inside it
+    base = real(T0, seq=10, thumb=40.0)
+    p = prediction(base, [hand(thumb=42.0), hand(thumb=44.0)])
+    new = real(T0 + 20 * MS, seq=11, thumb=44.0)
+    assert [a[0] for _, a in knots(new, p)] == pytest.approx([44.0, 45.0])

@@ -60,9 +60,11 @@ function handPose(angles) { // seven angles (thumb … little, palm_x, palm_y) �
   });
   return { palm_rotation: rm.map((x) => Math.min(1, Math.max(-1, x))), fingers };
 }
-// Mirror of shared/trajectory.py: the real sample at its sense time, then the points after it;
-// linear between knots (the palm's tilts the short way round), clamped for at most 200 ms
-// outside them, never extrapolated; null beyond (the caller shows the real sample then).
+// Mirror of shared/trajectory.py: the real sample at its sense time, then the points after it
+// (a trajectory from an older sample than the real one shifted onto it: its predicted motion
+// from where the hand really is); linear between knots (the palm's tilts the short way round),
+// clamped for at most 200 ms outside them, never extrapolated; null beyond (the caller shows
+// the real sample then).
 const MAX_BEFORE_MS = 200, MAX_AFTER_MS = 200;
 const wrapDeg = (x) => 180 - ((((180 - x) % 360) + 360) % 360);
 const LO = [0, 0, 0, 0, 0, -180, -180], HI = [45, 45, 45, 45, 45, 180, 180];
@@ -75,10 +77,13 @@ function interpolate(a, b, f) {
   });
 }
 function sampleKnots(knots, t) { // knots: [[t_ms, angles], …] in time order
+  return sampleKnotsWithin(knots, t, MAX_BEFORE_MS, MAX_AFTER_MS);
+}
+function sampleKnotsWithin(knots, t, maxBefore, maxAfter) {
   if (!knots.length) return null;
   const [tFirst, first] = knots[0], [tLast, last] = knots[knots.length - 1];
-  if (t <= tFirst) return tFirst - t <= MAX_BEFORE_MS ? first.slice() : null;
-  if (t >= tLast) return t - tLast <= MAX_AFTER_MS ? last.slice() : null;
+  if (t <= tFirst) return tFirst - t <= maxBefore ? first.slice() : null;
+  if (t >= tLast) return t - tLast <= maxAfter ? last.slice() : null;
   const i = knots.findIndex(([ti]) => ti >= t);
   const [t0, a] = knots[i - 1], [t1, b] = knots[i];
   return interpolate(a, b, (t - t0) / (t1 - t0));
@@ -87,18 +92,27 @@ const anglesOf = (h) => HAND_JOINTS.map((j) => h[j]);
 function handKnots(hand) { // a HandView → the knots the page samples
   const knots = [];
   let tReal = -Infinity;
-  if (hand.real && hand.real_t_sense_ns != null) {
+  const real = hand.real && hand.real_t_sense_ns != null;
+  if (real) {
     tReal = hand.real_t_sense_ns / 1e6;
     knots.push([tReal, anglesOf(hand.real)]);
   }
-  for (const p of hand.trajectory || []) {
-    const t = p.t_target_ns / 1e6;
-    if (t > tReal) knots.push([t, anglesOf(p.hand)]);
-  }
-  return knots;
+  const points = (hand.trajectory || []).map((p) => [p.t_target_ns / 1e6, anglesOf(p.hand)]);
+  const after = points.filter(([t]) => t > tReal);
+  const base = hand.predicted_t_sense_ns;
+  if (!real || !after.length || base == null || base / 1e6 >= tReal) return knots.concat(after);
+  // an older base: its motion after the real sample, from where the hand really is
+  const own = sampleKnotsWithin(points, tReal, tReal, 0);
+  if (own === null) return knots;
+  const shift = knots[0][1].map((x, i) => (i >= 5 ? wrapDeg(x - own[i]) : x - own[i]));
+  return knots.concat(after.map(([t, a]) => [t, bounded(a.map((x, i) => x + shift[i]))]));
+}
+function bounded(a) {
+  return a.map((x, i) => Math.min(HI[i], Math.max(LO[i], i >= 5 ? wrapDeg(x) : x)));
 }
 gt.fk = (angles) => handPose(angles);
 gt.sampleKnots = (knots, t) => sampleKnots(knots, t);
+gt.sampleHand = (hand, t) => sampleKnots(handKnots(hand), t);
 
 // -- the page's clock against the twin's (NTP-style, the sample with the smallest round trip)
 const pageNow = () => performance.timeOrigin + performance.now();
