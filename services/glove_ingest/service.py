@@ -167,7 +167,9 @@ async def run_replay(
     shift = len(rows) // len(channels)
     mono0 = loop.time()
     wall0 = now_ns()
-    for seq, step in enumerate(steps(takes, loop=settings.loop, period_ms=period_ms)):
+    n = 0
+    for n, step in enumerate(steps(takes, loop=settings.loop, period_ms=period_ms)):
+        seq = step.seq
         due_s = step.due_ms / 1000.0 / settings.speed
         await sleep_until(loop, mono0 + due_s)
         t_sense_ns = wall0 + round(due_s * 1e9)
@@ -175,12 +177,12 @@ async def run_replay(
             batch = []
             for i in range(lo, min(lo + CONCURRENT_PUBLISHES, len(channels))):
                 ch = channels[i]
-                angles = rows[(seq + i * shift) % len(rows)] if i else step.angles
+                angles = rows[(n + i * shift) % len(rows)] if i else step.angles
                 rx_ns = now_ns()
                 s = sample_of(ch.glove, seq, t_sense_ns, angles, rx_ns, user=settings.user)
                 batch.append(ch.publish(s, rx_ns))
             await asyncio.gather(*batch)
-    event(log, logging.INFO, "replay_finished", gloves=len(gloves), samples=seq + 1)
+    event(log, logging.INFO, "replay_finished", gloves=len(gloves), samples=n + 1)
 
 
 async def run_synthetic(bus: Bus, settings: GloveSettings, gloves: list[str]) -> None:

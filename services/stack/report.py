@@ -186,6 +186,7 @@ def _missing(
 def _truth(raw: Path, info: dict[str, Any]) -> tuple[Any, dict[int, list[float]]]:
     """The recorded hand (the probe's "true" rows) with the replay's take starts, and the
     true angles by seq."""
+    from services.glove_ingest.replay import take_start_seqs
     from services.stack.same_instant import Truth
     from shared.recordings import load_recordings
 
@@ -200,8 +201,7 @@ def _truth(raw: Path, info: dict[str, Any]) -> tuple[Any, dict[int, list[float]]
     except (OSError, ValueError):
         lengths = []
     if lengths and len(t) >= 2:
-        total = sum(lengths)
-        first = np.cumsum([0, *lengths[:-1]])
+        first, total = take_start_seqs(lengths)  # one seq left out between takes
         lo, hi = int(seqs.min()), int(seqs.max())
         loops = range(lo // total, hi // total + 1)
         start_seqs = [k * total + f for k in loops for f in first if lo <= k * total + f <= hi]
