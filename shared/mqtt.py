@@ -64,6 +64,8 @@ class _Subscription(Generic[M]):
     filter: str
     handler: Handler[M]
     observe: bool
+    in_order: bool = False
+    on_stale: Handler[M] | None = None
 
 
 class Bus:
@@ -125,15 +127,21 @@ class Bus:
         *,
         site: str | None = None,
         observe: bool = False,
+        in_order: bool = False,
+        on_stale: Handler[M] | None = None,
         **params: str,
     ) -> str:
         """Register a handler; it is (re)subscribed on every connect.
 
         `observe=True` is for observers that act on nothing (the latency probe, recorders,
         tests): they see every data message in order, through a bounded FIFO, however old.
+        `in_order=True` is for a handler that needs every sample of a stream, not only the
+        newest (the predictor's window): every data message in order through the same bounded
+        FIFO, checked like any other; a stale one goes to `on_stale` when given (history that
+        must not be acted on: it is counted as stale either way), else it is dropped.
         """
         topic_filter = spec.filter(site or self.site, **params)
-        self._subs.append(_Subscription(spec, topic_filter, handler, observe))
+        self._subs.append(_Subscription(spec, topic_filter, handler, observe, in_order, on_stale))
         self._routes.clear()
         client = self._client
         if client is not None and self.connected.is_set():
@@ -303,7 +311,8 @@ class Bus:
         t = aiomqtt.Topic(topic)
         for sub in self._subs:
             if t.matches(sub.filter):
-                lane: Lane = "stream" if sub.observe and sub.spec.lane == "data" else sub.spec.lane
+                every = sub.observe or sub.in_order
+                lane: Lane = "stream" if every and sub.spec.lane == "data" else sub.spec.lane
                 if best is None or _LANE_ORDER[lane] < _LANE_ORDER[best]:
                     best, name = lane, sub.spec.name
         if len(self._routes) >= 2 * self.settings.inbox_data_topics_max:
@@ -449,17 +458,24 @@ class Bus:
                 if reason == "stale":
                     metrics.DROPPED.labels(self.service, sub.spec.name, "stale").inc()
                     self._sampled(logging.INFO, "stale_dropped", sub.spec.name, detail=detail)
+                    if sub.on_stale is not None:
+                        await self._call(sub.on_stale, payload, params, topic, sub.spec.name)
                 else:
                     self._reject(sub.spec, topic, reason, detail)
                 continue
             metrics.RECEIVED.labels(self.service, sub.spec.name).inc()
-            try:
-                await sub.handler(payload, params)
-            except asyncio.CancelledError:
-                raise
-            except Exception:
-                metrics.HANDLER_ERRORS.labels(self.service, sub.spec.name).inc()
-                log.exception("handler_failed", extra={"topic": topic})
+            await self._call(sub.handler, payload, params, topic, sub.spec.name)
+
+    async def _call(
+        self, handler: Handler[Any], payload: Any, params: Mapping[str, str], topic: str, name: str
+    ) -> None:
+        try:
+            await handler(payload, params)
+        except asyncio.CancelledError:
+            raise
+        except Exception:
+            metrics.HANDLER_ERRORS.labels(self.service, name).inc()
+            log.exception("handler_failed", extra={"topic": topic})
 
     def _check(
         self, sub: _Subscription[Any], payload: Message, params: Mapping[str, str]

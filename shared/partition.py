@@ -46,10 +46,21 @@ def owner(glove: str, n: int, live: set[int]) -> int | None:
 class GlovePartition:
     """Keeps `bus`'s glove-sample subscriptions to the gloves shard `index` of `n` owns."""
 
-    def __init__(self, bus: Bus, index: int, n: int, handler: SampleHandler) -> None:
+    def __init__(
+        self,
+        bus: Bus,
+        index: int,
+        n: int,
+        handler: SampleHandler,
+        *,
+        in_order: bool = False,
+        on_stale: SampleHandler | None = None,
+    ) -> None:
         self.bus = bus
         self.index, self.n = index, n
         self.handler = handler
+        self.in_order = in_order  # the subscriptions' options (`Bus.subscribe`)
+        self.on_stale = on_stale
         self.gloves: set[str] = set()
         self.live: set[int] = {index}
         self.owned: dict[str, str] = {}  # glove → its subscription filter
@@ -78,7 +89,13 @@ class GlovePartition:
     def rebalance(self) -> None:
         want = {g for g in self.gloves if owner(g, self.n, self.live) == self.index}
         for g in sorted(want - set(self.owned)):
-            self.owned[g] = self.bus.subscribe(GLOVE_SAMPLE, self.handler, glove=g)
+            self.owned[g] = self.bus.subscribe(
+                GLOVE_SAMPLE,
+                self.handler,
+                glove=g,
+                in_order=self.in_order,
+                on_stale=self.on_stale,
+            )
         for g in sorted(set(self.owned) - want):
             self.bus.unsubscribe(self.owned.pop(g))
         event(

@@ -42,6 +42,7 @@ from shared.topics import GLOVE_PREDICTED, GLOVE_SAMPLE, PROBE_ESTIMATE
 log = logging.getLogger("greentwin.predictor")
 MAX_HOPS = 16
 STEP_NS = 20_000_000  # one glove sample: the model's horizons are counted in them
+MIN_SAMPLES = 2  # a window this long is predicted from (padded); shorter: hold-last
 
 
 @dataclass
@@ -69,30 +70,44 @@ class Predictor:
             settings.horizon_ms if settings.horizon_ms is not None else settings.default_horizon_ms
         )
         self._first_pending_ns = 0
-        # per model: its candidates and the selector that scores them per glove and horizon
-        self._banks: dict[int, tuple[CandidateBank, Selector]] = {}
+        # per model: its candidates and the selectors that score them per glove and horizon,
+        # one for full windows and one for short ones (after a start or a gap, padded)
+        self._banks: dict[int, tuple[CandidateBank, Selector, Selector]] = {}
         self._truths: dict[str, list[tuple[int, np.ndarray]]] = {}  # glove → (seq, degrees)
         self.online = OnlineAdapter(book.default, settings, self.name) if settings.online else None
         pm.HORIZON.labels(self.name).set(self.horizon_ms)
 
-    def bank(self, model: PredictorModel) -> tuple[CandidateBank, Selector]:
+    def bank(self, model: PredictorModel) -> tuple[CandidateBank, Selector, Selector]:
         got = self._banks.get(id(model))
         if got is None:
             bank = bank_for_model(model)
             sel = Selector(bank.names, max_gloves=self.settings.max_gloves)
-            got = self._banks[id(model)] = (bank, sel)
+            short = Selector(bank.names, max_gloves=self.settings.max_gloves)
+            got = self._banks[id(model)] = (bank, sel, short)
         return got
 
-    def selector_for(self, model: PredictorModel) -> Selector:
-        return self.bank(model)[1]
+    def selector_for(self, model: PredictorModel, *, short: bool = False) -> Selector:
+        _, full, short_windows = self.bank(model)
+        return short_windows if short else full
 
     def register(self) -> None:
         if self.n_shards > 1:
             # Only this shard's gloves reach this process (shared/partition.py).
-            self.partition = GlovePartition(self.bus, self.shard, self.n_shards, self.on_sample)
+            self.partition = GlovePartition(
+                self.bus,
+                self.shard,
+                self.n_shards,
+                self.on_sample,
+                in_order=True,
+                on_stale=self.on_late_sample,
+            )
             self.partition.register()
         else:
-            self.bus.subscribe(GLOVE_SAMPLE, self.on_sample)
+            # Every sample in order, not only the newest: the window needs each one (a
+            # superseded sample would be a gap, and a gap starts the window over).
+            self.bus.subscribe(
+                GLOVE_SAMPLE, self.on_sample, in_order=True, on_stale=self.on_late_sample
+            )
         self.bus.subscribe(PROBE_ESTIMATE, self.on_estimate, link=self.settings.link)
 
     async def serve(self) -> None:
@@ -104,41 +119,10 @@ class Predictor:
     # -- handlers (quick) -----------------------------------------------------------------
     async def on_sample(self, sample: GloveSample, params: Mapping[str, str]) -> None:
         rx = now_ns()
-        glove = sample.glove
-        if glove != params.get("glove"):
-            pm.SAMPLES.labels(self.name, "topic_mismatch").inc()
-            event(log, logging.WARNING, "sample_topic_mismatch", glove=glove, topic=params)
-            return
-        win = self.windows.get(glove)
+        win = self._take(sample, params, rx)
         if win is None:
-            if len(self.windows) >= self.settings.max_gloves and not self._evict_idle(rx):
-                pm.SAMPLES.labels(self.name, "too_many_gloves").inc()
-                return
-            win = self.windows[glove] = GloveWindow(restart_gap=self.settings.restart_gap)
-            pm.GLOVES.labels(self.name).set(len(self.windows))
-        self._seen[glove] = rx
-        outcome = win.push(sample.seq, sample.t_sense_ns, sample.hand.as_array())
-        pm.SAMPLES.labels(self.name, outcome.value).inc()
-        if outcome in (Push.DUPLICATE, Push.OUT_OF_ORDER):
-            event(
-                log, logging.DEBUG, "sample_dropped", glove=glove, seq=sample.seq, why=outcome.value
-            )
             return
-        if outcome in (Push.GAP, Push.RESTART):
-            event(
-                log,
-                logging.INFO,
-                "window_restarted",
-                glove=glove,
-                seq=sample.seq,
-                why=outcome.value,
-            )
-        if outcome is Push.APPENDED:
-            # scored in hindsight with the next batch (every sample, coalesced or not)
-            self._truths.setdefault(glove, []).append((sample.seq, win.newest()))
-        else:
-            self._truths.pop(glove, None)
-            self.bank(self.book.for_user(sample.user))[1].reset_pending(glove)
+        glove = sample.glove
         if self.online is not None:
             self.online.observe(glove, win)
         if glove in self.pending:
@@ -155,6 +139,53 @@ class Predictor:
         ):
             await self.flush()
 
+    async def on_late_sample(self, sample: GloveSample, params: Mapping[str, str]) -> None:
+        """A sample past the age limit: nothing is predicted from it (a prediction from it
+        would be as late), but it is history: it goes into the window and scores what was
+        aimed at it, so the window has no gap."""
+        self._take(sample, params, now_ns())
+
+    def _take(self, sample: GloveSample, params: Mapping[str, str], rx: int) -> GloveWindow | None:
+        """The sample into its glove's window (and its truth queued for scoring); the window,
+        or None when the sample was refused or dropped."""
+        glove = sample.glove
+        if glove != params.get("glove"):
+            pm.SAMPLES.labels(self.name, "topic_mismatch").inc()
+            event(log, logging.WARNING, "sample_topic_mismatch", glove=glove, topic=params)
+            return None
+        win = self.windows.get(glove)
+        if win is None:
+            if len(self.windows) >= self.settings.max_gloves and not self._evict_idle(rx):
+                pm.SAMPLES.labels(self.name, "too_many_gloves").inc()
+                return None
+            win = self.windows[glove] = GloveWindow(restart_gap=self.settings.restart_gap)
+            pm.GLOVES.labels(self.name).set(len(self.windows))
+        self._seen[glove] = rx
+        outcome = win.push(sample.seq, sample.t_sense_ns, sample.hand.as_array())
+        pm.SAMPLES.labels(self.name, outcome.value).inc()
+        if outcome in (Push.DUPLICATE, Push.OUT_OF_ORDER):
+            event(
+                log, logging.DEBUG, "sample_dropped", glove=glove, seq=sample.seq, why=outcome.value
+            )
+            return None
+        if outcome in (Push.GAP, Push.RESTART):
+            event(
+                log,
+                logging.INFO,
+                "window_restarted",
+                glove=glove,
+                seq=sample.seq,
+                why=outcome.value,
+            )
+        if outcome is Push.APPENDED:
+            # scored in hindsight with the next batch (every sample, coalesced or not)
+            self._truths.setdefault(glove, []).append((sample.seq, win.newest()))
+        else:
+            self._truths.pop(glove, None)
+            for sel in self.bank(self.book.for_user(sample.user))[1:]:
+                sel.reset_pending(glove)
+        return win
+
     def _evict_idle(self, now: int) -> bool:
         """Make room for a new glove by forgetting one silent for 30 s (bounded state)."""
         glove, seen = min(self._seen.items(), key=lambda kv: kv[1], default=("", now))
@@ -162,8 +193,9 @@ class Predictor:
             return False
         self.windows.pop(glove, None)
         self._truths.pop(glove, None)
-        for _, sel in self._banks.values():
+        for _, sel, short in self._banks.values():
             sel.forget(glove)
+            short.forget(glove)
         self._seen.pop(glove, None)
         self.pending.pop(glove, None)
         return True
@@ -178,30 +210,32 @@ class Predictor:
     def predict_pending(self) -> list[tuple[str, Prediction]]:
         """Predict every pending glove (batched per model); returns what to publish."""
         batch, self.pending = self.pending, {}
-        truths, self._truths = self._truths, {}
-        groups: dict[int, tuple[PredictorModel, list[str]]] = {}
+        # the truths of the batch's gloves (a late sample's wait for its glove's next batch)
+        truths = {g: self._truths.pop(g) for g in batch if g in self._truths}
+        groups: dict[tuple[int, bool], tuple[PredictorModel, list[str]]] = {}
         out: list[tuple[str, Prediction]] = []
         for glove, item in batch.items():
             win = self.windows[glove]
-            if not win.full:  # hold-last, honest about it: horizon 0, no trajectory
+            if len(win) < MIN_SAMPLES:  # hold-last, honest about it: horizon 0, no trajectory
                 out.append((glove, self._prediction(item, (), 0, np.zeros((0, 7)), "hold")))
                 continue
             model = self.book.for_user(item.sample.user)
-            groups.setdefault(id(model), (model, []))[1].append(glove)
-        for model, gloves in groups.values():
+            groups.setdefault((id(model), not win.full), (model, []))[1].append(glove)
+        for (_, short), (model, gloves) in groups.items():
             ks = tuple(sorted(model.horizons))
             k_head = steps_for(self.horizon_ms, ks)
-            wins = np.stack([self.windows[g].array() for g in gloves])
-            bank, sel = self.bank(model)
+            wins = np.stack([self.windows[g].array(padded=True) for g in gloves])
+            bank, sel = self.bank(model)[0], self.selector_for(model, short=short)
             norm = model.normalizer
             t0 = time.perf_counter()
-            seen = [(g, q, a) for g in gloves for q, a in truths.get(g, ())]
+            seen = [(g, q, a) for g in gloves for q, a in truths.pop(g, ())]
             if seen:
-                sel.observe_batch(
-                    [g for g, _, _ in seen],
-                    [q for _, q, _ in seen],
-                    norm.transform(np.stack([a for _, _, a in seen])),
-                )
+                for s in self.bank(model)[1:]:
+                    s.observe_batch(
+                        [g for g, _, _ in seen],
+                        [q for _, q, _ in seen],
+                        norm.transform(np.stack([a for _, _, a in seen])),
+                    )
             # every candidate at every horizon (K, C, N, 7), the selector's choice per step
             cands = norm.transform(candidate_steps_deg(bank, norm, wins, ks))
             seqs = [batch[g].sample.seq for g in gloves]

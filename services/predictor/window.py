@@ -74,9 +74,13 @@ class GloveWindow:
     def __len__(self) -> int:
         return len(self._rows)
 
-    def array(self) -> F64:
-        """The window (n, 7) in degrees, oldest first, roll continuous."""
-        return np.stack(list(self._rows))
+    def array(self, *, padded: bool = False) -> F64:
+        """The window (n, 7) in degrees, oldest first, roll continuous; `padded`: (w, 7), a
+        short window (after a start or a gap) led by copies of its oldest sample."""
+        rows = np.stack(list(self._rows))
+        if padded and len(rows) < self.w:
+            rows = np.concatenate([np.repeat(rows[:1], self.w - len(rows), axis=0), rows])
+        return rows
 
     def newest(self) -> F64:
         return self._rows[-1].copy()

@@ -168,8 +168,11 @@ async def test_gaps_and_out_of_order_are_counted_not_interpolated(
         got = [m.seq for m in inbox.items]
         assert got == [*range(22), 30, 31]  # the late and the duplicate made no prediction
         assert count("out_of_order") == 1 and count("duplicate") == 1 and count("gap") == 1
-        after_gap = [m for m in inbox.items if m.seq >= 30]
-        assert all(m.predictor == "hold" for m in after_gap)  # the window starts over
+        after_gap = {m.seq: m for m in inbox.items if m.seq >= 30}
+        # the window starts over: one sample is hold-last, honest about it (no trajectory);
+        # from two on, the short window (padded) is predicted by its own selector
+        assert after_gap[30].predictor == "hold" and after_gap[30].horizon_ms == 0
+        assert not after_gap[30].points and after_gap[31].points
         assert len(p.windows["g7"]) == 2
     finally:
         await stop(task)
