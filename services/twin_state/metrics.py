@@ -27,6 +27,12 @@ SHOWN = Counter(
     ["shown"],
 )
 STATE_PUSHES = Counter("greentwin_twin_state_pushes", "States published and offered to clients.")
+PREDICTION_WAITS = Counter(
+    "greentwin_twin_prediction_waits",
+    "New samples whose state waited for the prediction made from them, by how it ended "
+    "(arrived, or timeout: shown with the older trajectory).",
+    ["outcome"],
+)
 CONSOLE_LINES = Counter(
     "greentwin_twin_console_lines", "DT serial console lines, by outcome.", ["outcome"]
 )

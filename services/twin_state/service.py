@@ -86,6 +86,7 @@ class TwinService:
         self._dirty = asyncio.Event()
         self._retained_mode = asyncio.Event()
         self._replies: dict[str, asyncio.Future[ArmReply]] = {}
+        self._waiting: dict[str, asyncio.TimerHandle] = {}  # glove → its deadline
         self._mode_lock = asyncio.Lock()
         self.last_push_ns = 0
         self.physics = Physics(settings.scene_file)  # the arm model and the scene
@@ -204,7 +205,13 @@ class TwinService:
             return  # the twin simulates alone: the glove does not move it
         before = dict(self.model.refused)
         if self.model.on_sample(msg):
-            self.changed()
+            wait_s = self.settings.prediction_wait_ms / 1e3
+            if wait_s > 0 and self.model.awaits_prediction(msg.glove):
+                # Its prediction is on the way (a few ms behind it): a state now would show
+                # the older trajectory, shifted onto this sample; wait for it, bounded.
+                self._wait_for_prediction(msg.glove, wait_s)
+            else:
+                self.changed()
         self._refused("hands", msg.glove, before)
         if self.model.last_correction is not None:
             metrics.CORRECTION_DEG.observe(self.model.last_correction[1])
@@ -215,8 +222,25 @@ class TwinService:
             return
         before = dict(self.model.refused)
         if self.model.on_prediction(msg):
+            handle = self._waiting.pop(msg.glove, None)
+            if handle is not None:
+                handle.cancel()
+                metrics.PREDICTION_WAITS.labels("arrived").inc()
             self.changed()
         self._refused("hands", msg.glove, before)
+
+    def _wait_for_prediction(self, glove: str, wait_s: float) -> None:
+        """Publish the glove's new sample when its prediction comes, or after `wait_s` (a
+        deadline already running, from an earlier sample, is kept: it is sooner)."""
+        if glove in self._waiting:
+            return
+
+        def timeout() -> None:
+            self._waiting.pop(glove, None)
+            metrics.PREDICTION_WAITS.labels("timeout").inc()
+            self.changed()
+
+        self._waiting[glove] = asyncio.get_running_loop().call_later(wait_s, timeout)
 
     async def _on_arm_state(self, msg: ArmState, params: Mapping[str, str]) -> None:
         before = dict(self.model.refused)

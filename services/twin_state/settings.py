@@ -63,6 +63,11 @@ class TwinSettings(ServiceSettings):
     prediction_stale_ms: Annotated[float, Field(gt=0, le=10_000)] = Field(
         200.0, description="a prediction older than this (past its target) is not shown"
     )
+    prediction_wait_ms: Annotated[float, Field(ge=0, le=1000)] = Field(
+        15.0,
+        description="while a glove's predictions keep up with its samples, a new sample's "
+        "state waits this long at most for the prediction made from it (0 = never waits)",
+    )
     max_gloves: Annotated[int, Field(ge=1, le=256)] = Field(
         64,
         description="gloves shown at once; past it a new glove takes the place of one silent "

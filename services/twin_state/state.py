@@ -37,6 +37,7 @@ from shared.trajectory import Sampled, sample_at
 class _Hand:
     glove: str
     real: GloveSample | None = None
+    previous_t_sense_ns: int | None = None  # of the real sample before `real`
     predicted: Prediction | None = None
     correction_deg: float | None = None
     scored_target_ns: int = -1
@@ -108,6 +109,7 @@ class TwinModel:
             and s.t_sense_ns <= hand.real.t_sense_ns
         ):
             return False  # a duplicate or an old one overtaken by a newer sample
+        hand.previous_t_sense_ns = hand.real.t_sense_ns if hand.real is not None else None
         hand.real = s
         p = hand.predicted
         if (
@@ -135,6 +137,16 @@ class TwinModel:
         self._count_shown(hand)
         self._bump()
         return True
+
+    def awaits_prediction(self, glove: str) -> bool:
+        """Whether a prediction made from the glove's newest sample is to be expected soon:
+        the one held (a trajectory) was made from the sample just before it, so the
+        predictor keeps up with this glove."""
+        hand = self.hands.get(glove)
+        if hand is None or hand.real is None or hand.predicted is None:
+            return False
+        p = hand.predicted
+        return bool(p.points) and p.t_sense_ns == hand.previous_t_sense_ns
 
     def on_arm_state(self, st: ArmState) -> bool:
         if st.arm not in self.arms and len(self.arms) >= self.max_arms:

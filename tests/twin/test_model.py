@@ -264,3 +264,42 @@ def test_the_commanders_last_will_marks_every_arm() -> None:
     m.on_arm_state(st)
     assert m.on_commander_offline()
     assert m.snapshot().arms[0].status == "commander_offline"
+
+
+def test_a_new_sample_before_its_prediction_shows_the_older_trajectory_shifted_onto_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The sample reaches the twin a few ms before the prediction made from it: the twin
+    expects that prediction (`awaits_prediction`), and a state published meanwhile shows the
+    older trajectory's motion from the new sample, not its points as they are."""
+    m = TwinModel(prediction_stale_ns=200_000_000)
+    t0 = 50_000_000_000
+    first = sample(7, t0, thumb=10.0)
+    assert m.on_sample(first) and not m.awaits_prediction("g1")  # nothing predicted yet
+    m.on_prediction(trajectory(first, [12.0, 14.0, 16.0]))  # +0.1°/ms
+    assert not m.awaits_prediction("g1")  # the prediction of the newest sample is here
+    second = sample(8, t0 + 20_000_000, thumb=15.0)  # 3° ahead of the path
+    assert m.on_sample(second) and m.awaits_prediction("g1")
+    monkeypatch.setattr("services.twin_state.state.now_ns", lambda: t0 + 30_000_000)
+    hv = m.snapshot().hands[0]
+    assert hv.predicted_t_sense_ns == first.t_sense_ns and hv.real_t_sense_ns == t0 + 20_000_000
+    assert hv.shown_hand is not None and hv.shown_hand.thumb == pytest.approx(16.0)  # 15 + 1
+    m.on_prediction(trajectory(second, [17.0, 19.0]))
+    assert not m.awaits_prediction("g1")
+    # a hold-last (no trajectory: a window restarted) is not a prediction to wait for
+    third = sample(10, t0 + 60_000_000)
+    m.on_sample(third)
+    m.on_prediction(
+        Prediction(
+            glove="g1",
+            seq=10,
+            t_sense_ns=third.t_sense_ns,
+            horizon_ms=0.0,
+            t_target_ns=third.t_sense_ns,
+            hand=third.hand,
+            points=(),
+            predictor="hold",
+        )  # fmt: skip
+    )
+    m.on_sample(sample(11, t0 + 80_000_000))
+    assert not m.awaits_prediction("g1")
