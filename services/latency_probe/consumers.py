@@ -44,6 +44,7 @@ class ShownView:
     shown: tuple[float, ...]
     raw: tuple[float, ...] | None
     source: Source
+    base_lag_ms: float | None = None  # real sample − the trajectory's base (ms), if known
 
 
 def twin_views(state: Any) -> list[ShownView]:
@@ -55,7 +56,14 @@ def twin_views(state: Any) -> list[ShownView]:
         if shown_hand is not None:
             shown_for = getattr(hand, "shown_for_ns", None)
             t = int(shown_for) if shown_for is not None else int(state.t_ns)
-            out.append(ShownView(hand.glove, hand.real_seq, t, _angles(shown_hand), raw, "fields"))
+            base = getattr(hand, "predicted_t_sense_ns", None)
+            real_t = getattr(hand, "real_t_sense_ns", None)
+            has_points = bool(getattr(hand, "trajectory", ()))
+            lag = None
+            if base is not None and real_t is not None and has_points:
+                lag = (int(real_t) - int(base)) / 1e6
+            view = ShownView(hand.glove, hand.real_seq, t, _angles(shown_hand), raw, "fields", lag)
+            out.append(view)
             continue
         if hand.shown == "predicted" and hand.predicted is not None:
             shown = _angles(hand.predicted)

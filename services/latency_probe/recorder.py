@@ -45,6 +45,17 @@ FILES: dict[str, tuple[str, ...]] = {
         "source",
         *(f"s_{j}" for j in JOINTS),
         *(f"r_{j}" for j in JOINTS),
+        "base_lag_ms",  # how much older the trajectory's base was than the real sample
+    ),
+    # every prediction as it reached the probe (t_ns): its base, what was served at the
+    # headline, and the whole trajectory (JSON: [[ms after t_sense, 7 angles], ...])
+    "predictions": (
+        "t_ns",
+        "glove",
+        "seq",
+        "horizon_ms",
+        "predictor",
+        "points",
     ),
     # per arm command: t_ns and t_reach_ns on the probe's clock, the sample it acted on
     # (input_seq, from its glove_ingest hop), the joints sent, aim and aim_raw when it says
@@ -100,6 +111,11 @@ class Recorder:
                 w.writerow(header)
             self._files[name] = f
             self._writers[name] = w
+
+    @property
+    def active(self) -> bool:
+        """Whether rows are kept (a folder was given)."""
+        return bool(self._writers)
 
     def row(self, name: str, *values: object) -> None:
         w = self._writers.get(name)

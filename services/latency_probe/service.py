@@ -4,6 +4,7 @@ publishes the per-glove latency estimate (retained) for the predictor."""
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import time
 from collections import OrderedDict
@@ -209,6 +210,20 @@ class Probe:
             )
         values = _angles(pred.hand)
         self.rec.row("trajectory", "predicted", rx, pred.glove, pred.seq, *values)
+        if self.rec.active:
+            points = [
+                [(p.t_target_ns - pred.t_sense_ns) / 1e6, *(round(x, 4) for x in _angles(p.hand))]
+                for p in pred.points
+            ]
+            self.rec.row(
+                "predictions",
+                rx,
+                pred.glove,
+                pred.seq,
+                pred.horizon_ms,
+                pred.predictor,
+                json.dumps(points, separators=(",", ":")),
+            )
         if track.shown_source != "twin":  # no twin: what a twin showing predictions would show
             track.shown_source = "prediction"
             track.add_shown(rx / 1e6, values)
@@ -230,6 +245,7 @@ class Probe:
                 view.source,
                 *view.shown,
                 *(view.raw or (None,) * len(JOINTS)),
+                view.base_lag_ms,
             )
         for hand in state.hands:
             track = self._track(hand.glove)

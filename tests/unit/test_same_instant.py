@@ -191,6 +191,12 @@ def test_the_twin_adapter_prefers_the_new_fields_and_derives_without_them() -> N
     new = SimpleNamespace(**vars(old), shown_hand=HAND, shown_for_ns=990)
     (view,) = twin_views(SimpleNamespace(t_ns=1000, hands=(new,)))
     assert view.source == "fields" and view.t_ns == 990 and view.shown == tuple(HAND.as_array())
+    assert view.base_lag_ms is None  # which sample the trajectory came from: not said
+    later = SimpleNamespace(
+        **vars(new), real_t_sense_ns=60_000_000, predicted_t_sense_ns=40_000_000, trajectory=(1,)
+    )
+    (view,) = twin_views(SimpleNamespace(t_ns=1000, hands=(later,)))
+    assert view.base_lag_ms == pytest.approx(20.0)  # one sample older than the real one
 
 
 def test_the_command_adapter_reads_aim_when_the_commander_sends_it() -> None:
