@@ -4,6 +4,7 @@ commands (mode, arm target, e-stop) that REST and the serial console share."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import uuid
 from collections.abc import Mapping
@@ -86,7 +87,11 @@ class TwinService:
         self._dirty = asyncio.Event()
         self._retained_mode = asyncio.Event()
         self._replies: dict[str, asyncio.Future[ArmReply]] = {}
-        self._waiting: dict[str, asyncio.TimerHandle] = {}  # glove → its deadline
+        # gloves whose newest sample waits for the prediction made from it → the deadline;
+        # `_none_waiting` is set while there are none
+        self._waiting: dict[str, asyncio.TimerHandle] = {}
+        self._none_waiting = asyncio.Event()
+        self._none_waiting.set()
         self._mode_lock = asyncio.Lock()
         self.last_push_ns = 0
         self.physics = Physics(settings.scene_file)  # the arm model and the scene
@@ -139,9 +144,17 @@ class TwinService:
     async def _publisher(self) -> None:
         """Publish the state when it changed, at most `state_rate_hz` times a second."""
         limit = RateLimit(self.settings.state_rate_hz)
+        wait_s = self.settings.prediction_wait_ms / 1e3
         while True:
             await self._dirty.wait()
             await limit.acquire()
+            if not self._none_waiting.is_set():
+                # A glove's newest sample is a few ms ahead of its prediction: a state now
+                # (for any reason: an arm state, another glove) would show that hand from the
+                # older trajectory. Wait for it, at most the wait from now whatever else comes.
+                with contextlib.suppress(TimeoutError):
+                    async with asyncio.timeout(wait_s):
+                        await self._none_waiting.wait()
             self._dirty.clear()
             snap = self.model.snapshot()
             for hv in snap.hands:
@@ -207,11 +220,9 @@ class TwinService:
         if self.model.on_sample(msg):
             wait_s = self.settings.prediction_wait_ms / 1e3
             if wait_s > 0 and self.model.awaits_prediction(msg.glove):
-                # Its prediction is on the way (a few ms behind it): a state now would show
-                # the older trajectory, shifted onto this sample; wait for it, bounded.
+                # Its prediction is on the way (a few ms behind it): the state waits for it.
                 self._wait_for_prediction(msg.glove, wait_s)
-            else:
-                self.changed()
+            self.changed()
         self._refused("hands", msg.glove, before)
         if self.model.last_correction is not None:
             metrics.CORRECTION_DEG.observe(self.model.last_correction[1])
@@ -226,21 +237,25 @@ class TwinService:
             if handle is not None:
                 handle.cancel()
                 metrics.PREDICTION_WAITS.labels("arrived").inc()
+                if not self._waiting:
+                    self._none_waiting.set()
             self.changed()
         self._refused("hands", msg.glove, before)
 
     def _wait_for_prediction(self, glove: str, wait_s: float) -> None:
-        """Publish the glove's new sample when its prediction comes, or after `wait_s` (a
-        deadline already running, from an earlier sample, is kept: it is sooner)."""
+        """States wait until the glove's new prediction comes, or `wait_s` (a deadline
+        already running, from an earlier sample, is kept: it is sooner)."""
         if glove in self._waiting:
             return
 
         def timeout() -> None:
             self._waiting.pop(glove, None)
             metrics.PREDICTION_WAITS.labels("timeout").inc()
-            self.changed()
+            if not self._waiting:
+                self._none_waiting.set()
 
         self._waiting[glove] = asyncio.get_running_loop().call_later(wait_s, timeout)
+        self._none_waiting.clear()
 
     async def _on_arm_state(self, msg: ArmState, params: Mapping[str, str]) -> None:
         before = dict(self.model.refused)

@@ -299,7 +299,7 @@ def test_a_new_sample_before_its_prediction_shows_the_older_trajectory_shifted_o
             hand=third.hand,
             points=(),
             predictor="hold",
-        )  # fmt: skip
+        )
     )
     m.on_sample(sample(11, t0 + 80_000_000))
     assert not m.awaits_prediction("g1")

@@ -11,12 +11,13 @@ from services.twin_state import metrics
 from shared.schemas import (
     GloveSample,
     HandAngles,
+    LatencyEstimate,
     Prediction,
     TrajectoryPoint,
     TwinState,
     now_ns,
 )
-from shared.topics import GLOVE_PREDICTED, GLOVE_SAMPLE, TWIN_STATE
+from shared.topics import GLOVE_PREDICTED, GLOVE_SAMPLE, PROBE_ESTIMATE, TWIN_STATE
 from tests.conftest import BusFactory
 from tests.twin.conftest import TwinFactory
 
@@ -55,6 +56,7 @@ async def test_a_sample_is_published_with_its_prediction_or_after_the_wait(
     await make_bus("watch", setup=lambda b: b.subscribe(TWIN_STATE, seen, observe=True))
     glove = await make_bus("glove", user="glove_ingest")
     predictor = await make_bus("predictor", user="predictor")
+    probe = await make_bus("probe", user="latency_probe")
 
     def first_with(seq: int) -> tuple[int, TwinState] | None:
         return next(((t, s) for t, s in states if s.hands and s.hands[0].real_seq == seq), None)
@@ -76,14 +78,21 @@ async def test_a_sample_is_published_with_its_prediction_or_after_the_wait(
     arrived = metrics.PREDICTION_WAITS.labels("arrived")._value.get()
     timeouts = metrics.PREDICTION_WAITS.labels("timeout")._value.get()
 
-    # predictions keep up: the next sample's state waits for the prediction made from it
+    # predictions keep up: the next sample's state waits for the prediction made from it,
+    # whatever else changes meanwhile (here the latency estimate)
     s1 = sample(1, now_ns() + AHEAD_NS)
     await glove.publish(GLOVE_SAMPLE, s1, glove="g1")
+    est = LatencyEstimate(
+        link="edge", t_ns=now_ns(), one_way_ms=12.5, one_way_p99_ms=25.0, offset_ms=0.0,
+        offset_uncertainty_ms=0.1, n=10,
+    )  # fmt: skip
+    await probe.publish(PROBE_ESTIMATE, est, link="edge")
     await asyncio.sleep(0.05)
     assert first_with(1) is None  # not shown with the older trajectory meanwhile
     await predictor.publish(GLOVE_PREDICTED, trajectory(s1), glove="g1")
     _, st = await until(1)
     assert st.hands[0].predicted_t_sense_ns == s1.t_sense_ns  # the first state with it
+    assert st.latency is not None and st.latency.network_ms == 12.5
     assert metrics.PREDICTION_WAITS.labels("arrived")._value.get() == arrived + 1
 
     # a prediction that never comes: the sample is published after the wait, not later
