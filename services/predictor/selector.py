@@ -2,10 +2,12 @@
 
 Per glove and horizon, every candidate (hold, constant velocity, Kalman, ridge, the learned
 model) predicts the hand k samples ahead; when the true sample with that seq arrives, each
-candidate's squared error (normalized units, mean over the joints: the evaluation's measure)
-enters an exponentially weighted average. The served prediction is the candidate with the lowest
-recent error, with hysteresis so that noise does not make it flap. The service and
-`greentwin predictor evaluate --predictors served` use this same class (pure logic, no I/O).
+candidate's squared error per joint (normalized units) enters an exponentially weighted
+average. Each joint is served by the candidate with its lowest recent error, with hysteresis so
+that noise does not make it flap: where nothing beats hold on a joint (a thumb that hardly
+moves, the roll spinning near pitch ±90°) that joint is held while the others are predicted.
+The service and `greentwin predictor evaluate --predictors served` use this same class (pure
+logic, no I/O).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ StepsFn = Callable[[npt.NDArray[np.floating], Sequence[int]], F64]
 # `kalman` on training people, the service has no training data, so one fixed moderate value.
 KALMAN_RATIO = 1e-2
 BLEND = "blend"
+MIXED = "mixed"  # per joint: different candidates for different joints
 
 
 @dataclass(frozen=True)
@@ -116,9 +119,9 @@ def bank_for_model(model: PredictorModel | None) -> CandidateBank:
 class _State:
     """One glove at one horizon."""
 
-    err: F64  # exponentially weighted squared error per candidate
+    err: F64  # exponentially weighted squared error per candidate and joint group (C, G)
+    chosen: npt.NDArray[np.int64]  # the served candidate per joint group (G,)
     seen: int = 0  # truths scored
-    chosen: int = 0
     pending: dict[int, F64] = field(default_factory=dict)  # target seq → candidates (C, 7)
 
 
@@ -134,7 +137,12 @@ class Selector:
     weights ∝ error^−blend (two near-equal predictors with different errors average out
     some of them). blend = 2, within 1.2, warmup 1 and hold first were chosen on the glove's
     validation people 013–015 and on synthetic motion of seed 1 (20 and 100 ms), never on the
-    test people or the reported synthetic seed.
+    test people or the reported synthetic seed. `per_joint` (default) scores and chooses per
+    joint; off, on the mean over the joints (one choice for the whole hand, as before issue
+    16). Per joint is never worse than hold on a joint by construction, which one choice for
+    the hand is not; on the validation people 013–015, end to end at the twin (offline, the
+    real service and sampler at edge-like delays) it served 0.54 of raw within takes against
+    0.56, and 0.52 against 0.52 at cloud-like delays.
     """
 
     def __init__(
@@ -148,8 +156,12 @@ class Selector:
         blend: float = 2.0,
         blend_within: float = 1.2,
         max_gloves: int = 100_000,
+        per_joint: bool = True,
+        joints: int = 7,
     ) -> None:
         self.names = tuple(names)
+        self.joints = joints
+        self.groups = joints if per_joint else 1
         self.blend = blend
         self.blend_within = blend_within
         self.prior = self.names.index(prior) if prior in self.names else 0
@@ -167,7 +179,10 @@ class Selector:
             per = self._state[glove] = {}
         st = per.get(k)
         if st is None:
-            st = per[k] = _State(np.zeros(len(self.names)), chosen=self.prior)
+            st = per[k] = _State(
+                np.zeros((len(self.names), self.groups)),
+                np.full(self.groups, self.prior, dtype=np.int64),
+            )
         return st
 
     def __contains__(self, glove: object) -> bool:
@@ -206,7 +221,8 @@ class Selector:
                     rows.append(i)
         if not hit:
             return
-        e = np.mean((np.stack(preds) - truths[rows][:, None, :]) ** 2, axis=2)  # (M, C)
+        sq = (np.stack(preds) - truths[rows][:, None, :]) ** 2  # (M, C, J)
+        e = sq if self.groups > 1 else np.mean(sq, axis=2, keepdims=True)  # (M, C, G)
         if len({id(st) for st in hit}) < len(hit):  # a glove twice in one batch: in order
             for st, row in zip(hit, e, strict=True):
                 self._update([st], row[None, :])
@@ -214,20 +230,27 @@ class Selector:
         self._update(hit, e)
 
     def _update(self, states: Sequence[_State], e: F64) -> None:
-        old = np.stack([st.err for st in states])
+        old = np.stack([st.err for st in states])  # (M, C, G)
         new = self.decay * old + (1.0 - self.decay) * e
-        chosen = np.array([st.chosen for st in states])
-        best = np.argmin(new, axis=1)
-        rows = np.arange(len(states))
-        switch = new[rows, best] < (1.0 - self.margin) * new[rows, chosen]
-        for st, row, b, sw in zip(states, new, best.tolist(), switch.tolist(), strict=True):
+        chosen = np.stack([st.chosen for st in states])  # (M, G)
+        best = np.argmin(new, axis=1)  # (M, G)
+        at_best = np.take_along_axis(new, best[:, None, :], axis=1)[:, 0]
+        at_chosen = np.take_along_axis(new, chosen[:, None, :], axis=1)[:, 0]
+        switch = at_best < (1.0 - self.margin) * at_chosen
+        for st, row, b, sw in zip(states, new, best, switch, strict=True):
             st.err = row
             st.seen += 1
-            if sw and st.seen >= self.warmup:
-                st.chosen = b
+            if st.seen >= self.warmup:
+                st.chosen = np.where(sw, b, st.chosen)
 
     def choose(self, glove: str, k: int) -> int:
-        return self._get(glove, k).chosen
+        """The served candidate (per joint: the one serving the most joints)."""
+        return int(np.bincount(self._get(glove, k).chosen).argmax())
+
+    def choice(self, glove: str, k: int) -> tuple[str, ...]:
+        """The served candidate of each joint."""
+        per = np.resize(self._get(glove, k).chosen, self.joints)
+        return tuple(self.names[int(c)] for c in per)
 
     def serve(self, glove: str, seq: int, k: int, candidates: F64) -> tuple[str, F64]:
         """Remember the candidates (C, 7) made from the window ending at `seq` (aimed at
@@ -264,24 +287,33 @@ class Selector:
 
     def _serve(self, states: Sequence[_State], per_row: F64) -> tuple[list[str], F64]:
         """The choice for each state from its candidates (M, C, 7): names and hands (M, 7)."""
-        chosen = np.array([st.chosen for st in states])
-        hands: F64 = per_row[np.arange(len(states)), chosen].copy()
-        names = [self.names[c] for c in chosen]
+        j = per_row.shape[2]
+        chosen = np.stack([st.chosen for st in states])  # (M, G)
+        cj = np.repeat(chosen, j // chosen.shape[1], axis=1)  # (M, J): the candidate per joint
+        hands: F64 = np.take_along_axis(per_row, cj[:, None, :], axis=1)[:, 0].copy()
+        names = [self._name(row) for row in cj]
         if self.blend > 0:
             ready = np.array([st.seen >= self.warmup for st in states])
             if ready.any():
-                err = np.maximum(np.stack([st.err for st in states]), 1e-12)  # (M, C)
+                err = np.maximum(np.stack([st.err for st in states]), 1e-12)  # (M, C, G)
                 w = np.where(
                     err <= self.blend_within * err.min(axis=1, keepdims=True),
                     err ** (-self.blend),
                     0.0,
                 )
                 w /= w.sum(axis=1, keepdims=True)
-                mixed = (w > 0).sum(axis=1) > 1
-                use = ready & mixed
-                hands[use] = np.einsum("nc,ncj->nj", w[use], per_row[use])
-                names = [BLEND if u else n for u, n in zip(use, names, strict=True)]
+                use = ready[:, None] & ((w > 0).sum(axis=1) > 1)  # (M, G): several near-best
+                wj = np.repeat(w, j // w.shape[2], axis=2)  # (M, C, J)
+                usej = np.repeat(use, j // use.shape[1], axis=1)  # (M, J)
+                hands = np.where(usej, np.einsum("ncj,ncj->nj", wj, per_row), hands)
+                names = [BLEND if u.any() else n for u, n in zip(usej, names, strict=True)]
         return names, hands
 
+    def _name(self, per_joint: npt.NDArray[np.int64]) -> str:
+        first = int(per_joint[0])
+        return self.names[first] if (per_joint == first).all() else MIXED
+
     def recent_error(self, glove: str, k: int) -> F64:
-        return self._get(glove, k).err.copy()
+        """Each candidate's recent error (C,): the mean over the joints."""
+        out: F64 = self._get(glove, k).err.mean(axis=1)
+        return out

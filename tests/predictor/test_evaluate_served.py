@@ -65,7 +65,13 @@ def test_evaluate_served_with_training(tmp_path: Path) -> None:
     by = {r["predictor"]: r for r in report["results"]}
     assert by["served"]["n"] == by["hold"]["n"] > 0
     # without a learned model, served picks among hold, CV and Kalman
-    assert set(report["served_counts"]["20"]) <= {"hold", "constant_velocity", "kalman", "blend"}
+    assert set(report["served_counts"]["20"]) <= {
+        "hold",
+        "constant_velocity",
+        "kalman",
+        "blend",
+        "mixed",
+    }
 
 
 @pytest.mark.parametrize(

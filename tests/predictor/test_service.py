@@ -40,7 +40,7 @@ from tests.predictor.conftest import FIXTURE
 pytestmark = pytest.mark.integration
 ROOT = Path(__file__).resolve().parents[2]
 TAKE = read_take(FIXTURE / "001" / "hello_seg00.csv").angles
-SERVED = {"ddpg", "blend", "hold", "constant_velocity", "kalman", "ridge"}
+SERVED = {"ddpg", "blend", "mixed", "hold", "constant_velocity", "kalman", "ridge"}
 
 
 class Inbox:
