@@ -99,6 +99,67 @@ async def test_the_pages_hand_kinematics_and_sampler_match_the_python_ones(
 
 
 @pytest.mark.slow
+async def test_the_pages_hand_from_a_state_matches_the_python_sampler(
+    start_twin: TwinFactory,
+) -> None:
+    """The page builds its knots from a HandView (the real sample, the trajectory and its
+    base, `predicted_t_sense_ns`): a trajectory from an older sample is shifted onto the real
+    one as `shared/trajectory.py` does, one from the same or a newer sample taken as it is."""
+    twin = await start_twin()
+    rng = np.random.default_rng(17)
+    t0 = 10**15  # ns below 2**53: exact in the page's doubles (real stamps are ~256 ns apart)
+    cases = []
+    expected = []
+    for i in range(120):
+        base_t = t0 + int(rng.integers(0, 10**9)) // 1000 * 1000
+        real_t = base_t + 20_000_000 * int(rng.integers(-1, 4))  # newer, same or older base
+        real = GloveSample(
+            glove="g1", seq=10, t_sense_ns=real_t, hand=HandAngles.from_array(rng.uniform(LO, HI)),
+            source="replay",
+        )  # fmt: skip
+        pts = tuple(
+            TrajectoryPoint(
+                t_target_ns=base_t + 20_000_000 * k,
+                hand=HandAngles.from_array(rng.uniform(LO, HI)),
+            )
+            for k in range(1, int(rng.integers(2, 6)))
+        )
+        pred = Prediction(
+            glove="g1", seq=9, t_sense_ns=base_t, horizon_ms=20.0, t_target_ns=pts[0].t_target_ns,
+            hand=pts[0].hand, points=pts, predictor="test",
+        )  # fmt: skip
+        t = real_t + int(rng.uniform(-10, 120)) * 1_000_000 + i * 1000
+        view = {
+            "real": real.hand.model_dump(),
+            "real_t_sense_ns": real_t,
+            "predicted_t_sense_ns": base_t,
+            "trajectory": [p.model_dump() for p in pts],
+        }
+        cases.append((view, t / 1e6))
+        got = sample_at(t, real, pred)
+        expected.append(None if got is None else got.hand.as_array())
+    async with playwright_api.async_playwright() as p:
+        browser, page, errors = await open_page(p, twin.url)
+        try:
+            sampled = await page.evaluate(
+                "(cases) => cases.map(([h, t]) => window.greentwin.sampleHand(h, t))", cases
+            )
+        finally:
+            await browser.close()
+    assert errors == []
+    shifted = 0
+    for (view, _), want, js in zip(cases, expected, sampled, strict=True):
+        if want is None:
+            assert js is None
+            continue
+        shifted += view["predicted_t_sense_ns"] < view["real_t_sense_ns"]
+        d = np.abs(np.asarray(js) - want)
+        d[5:] = np.minimum(d[5:], 360.0 - d[5:])
+        assert float(d.max()) <= 1e-6, (view, js, want)
+    assert shifted > 20
+
+
+@pytest.mark.slow
 async def test_the_page_samples_the_trajectory_at_its_frame_time_and_keeps_what_it_showed(
     start_twin: TwinFactory, make_bus: BusFactory
 ) -> None:
