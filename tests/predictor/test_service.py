@@ -102,8 +102,9 @@ async def test_predictions_carry_horizon_target_hops_and_follow_the_probe(
     try:
         for seq in range(25):
             await pub.publish(GLOVE_SAMPLE, sample("g1", seq), glove="g1")
-            await asyncio.sleep(0.005)
-        await inbox.wait(25)
+            # One at a time: a burst may arrive in one read, and latest-wins would supersede
+            # all but its newest sample (the bus's design; this test is about the messages).
+            await inbox.wait(seq + 1)
         first, last = inbox.items[0], inbox.items[-1]
         assert first.predictor == "hold" and first.horizon_ms == 0.0  # window not full yet
         # a full window: whatever the selector serves (the model's name for the model itself)
@@ -187,8 +188,7 @@ async def test_per_user_model_is_used_when_present(
         for seq in range(21):
             await pub.publish(GLOVE_SAMPLE, sample("ga", seq, user="alice"), glove="ga")
             await pub.publish(GLOVE_SAMPLE, sample("gb", seq, user="bob"), glove="gb")
-            await asyncio.sleep(0.005)
-        await inbox.wait(42)
+            await inbox.wait(2 * seq + 2)  # one sample per glove at a time (latest-wins)
         assert {x.glove for x in inbox.items if x.seq == 20} == {"ga", "gb"}
         alice = p.book.for_user("alice")
         assert alice.name == "ddpg-alice" and alice is not p.book.default

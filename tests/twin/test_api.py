@@ -385,8 +385,12 @@ async def test_bad_bus_input_is_counted_and_the_twin_goes_on(
     glove = await make_bus("glove", user="glove_ingest")
     hand = HandAngles(thumb=1, index=2, middle=3, ring=4, little=5, palm_x=0, palm_y=0)
     good = GloveSample(glove="g1", seq=7, t_sense_ns=now_ns(), hand=hand, source="replay")
-    for bad in (b"{not json", b'{"v": 1}', good.to_json().replace(b'"thumb":1.0', b'"thumb":99.0')):
+    bads = (b"{not json", b'{"v": 1}', good.to_json().replace(b'"thumb":1.0', b'"thumb":99.0'))
+    for i, bad in enumerate(bads, 1):
         await glove.publish_raw(GLOVE_SAMPLE, bad, glove="g1")
+        async with asyncio.timeout(5):  # judged before the next (latest-wins per topic)
+            while rejected() < before + i:
+                await asyncio.sleep(0.01)
     await glove.publish(GLOVE_SAMPLE, good, glove="g1")
     async with twin.client(VIEWER) as c, asyncio.timeout(5):
         while not (await c.get("/api/v1/state")).json()["hands"]:
