@@ -828,6 +828,10 @@ async def _entered(client: aiomqtt.Client) -> AsyncIterator[aiomqtt.Client]:
         with contextlib.suppress(Exception):
             client._client._sock_close()
         raise
+    # aiomqtt sets the lost session's error on this future; when nothing awaits it (a
+    # session left by cancellation, the data session), asyncio logs "Future exception was
+    # never retrieved" at garbage collection: read it here, it is handled where it matters.
+    client._disconnected.add_done_callback(_retrieve)
     sock = client._client._sock
     if sock is not None and not isinstance(sock, _ReadAhead):
         # Up to here paho read exactly what it parsed, so nothing is left behind.
@@ -838,6 +842,11 @@ async def _entered(client: aiomqtt.Client) -> AsyncIterator[aiomqtt.Client]:
         await client.__aexit__(type(exc), exc, exc.__traceback__)
         raise
     await client.__aexit__(None, None, None)
+
+
+def _retrieve(fut: asyncio.Future[None]) -> None:
+    if not fut.cancelled():
+        fut.exception()
 
 
 class _ReadAhead:
