@@ -108,7 +108,13 @@ async def test_real_recording_moves_the_servo_model_within_limits_then_the_watch
         await asyncio.sleep(max(0.0, t0 + (i + 1) * 0.02 - loop.time()))
     t_last = loop.time()
     halted = await states.wait_for(lambda s: s.status == "halted", timeout=3)
-    await cmds.wait_for(lambda c: c.source == "watchdog", timeout=3)
+
+    def hold_after_the_last_sample(c: ArmCommand) -> bool:
+        # Not just any hold: on a loaded machine one may also come mid-stream (a sample late).
+        rx = [x.hops[-1].rx_ns for x in cmds.items if x.source == "glove" and x.hops]
+        return c.source == "watchdog" and bool(rx) and c.t_ns > max(rx)
+
+    await cmds.wait_for(hold_after_the_last_sample, timeout=3)
     glove_cmds = [c for c in cmds.items if c.source == "glove"]
     assert len(glove_cmds) >= 0.8 * len(take)
     assert all(within_limits(c.joints) for c in cmds.items)

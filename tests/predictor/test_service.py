@@ -260,7 +260,13 @@ async def test_two_shard_processes_split_gloves_none_lost_or_doubled(
                 await stream(range(seq, seq + 1))
                 seq += 1
         start, n = seq + 100, 22
-        await stream(range(start, start + n))
+        for tick in range(start, start + n):
+            # A tick at a time: a burst that arrives in one read would be superseded in the
+            # shards' inboxes (latest-wins), each gap starting a window over.
+            await stream(range(tick, tick + 1))
+            async with asyncio.timeout(10):
+                while {m.glove for m in inbox.items if m.seq == tick} != set(gloves):
+                    await asyncio.sleep(0.005)
         async with asyncio.timeout(30):
             while {m.glove for m in inbox.items if m.seq == start + n - 1} != set(gloves):
                 await asyncio.sleep(0.02)
