@@ -819,9 +819,24 @@ async def _entered(client: aiomqtt.Client) -> AsyncIterator[aiomqtt.Client]:
     try:
         yield client
     except BaseException as exc:
-        await client.__aexit__(type(exc), exc, exc.__traceback__)
+        try:
+            await client.__aexit__(type(exc), exc, exc.__traceback__)
+        finally:
+            _retrieve(client)
         raise
-    await client.__aexit__(None, None, None)
+    try:
+        await client.__aexit__(None, None, None)
+    finally:
+        _retrieve(client)
+
+
+def _retrieve(client: aiomqtt.Client) -> None:
+    """aiomqtt leaves the exception of a lost session in a future nobody reads (its message
+    iterator raises a new one); asyncio would log it as never retrieved when it is collected,
+    at some random later moment."""
+    fut = client._disconnected
+    if fut.done() and not fut.cancelled():
+        fut.exception()
 
 
 class _ReadAhead:
