@@ -828,10 +828,6 @@ async def _entered(client: aiomqtt.Client) -> AsyncIterator[aiomqtt.Client]:
         with contextlib.suppress(Exception):
             client._client._sock_close()
         raise
-    # aiomqtt sets the lost session's error on this future; when nothing awaits it (a
-    # session left by cancellation, the data session), asyncio logs "Future exception was
-    # never retrieved" at garbage collection: read it here, it is handled where it matters.
-    client._disconnected.add_done_callback(_retrieve)
     sock = client._client._sock
     if sock is not None and not isinstance(sock, _ReadAhead):
         # Up to here paho read exactly what it parsed, so nothing is left behind.
@@ -856,11 +852,6 @@ def _retrieve(client: aiomqtt.Client) -> None:
     at some random later moment."""
     fut = client._disconnected
     if fut.done() and not fut.cancelled():
-        fut.exception()
-
-
-def _retrieve(fut: asyncio.Future[None]) -> None:
-    if not fut.cancelled():
         fut.exception()
 
 
