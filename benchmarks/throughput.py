@@ -364,11 +364,7 @@ async def bench_predictor(gloves: int, seconds: float) -> list[str]:
         f"{rate:,.0f} predictions/s of {gloves * 50:,}",
         f"{p50:.1f} / {p99:.1f} (sample sent → prediction)",
         f"{sup:,} / {stale:,} of {offered * run.seconds:,.0f}",
-        f"{run.cpu['predictor']:.0f}",
-        run.cpu_us("predictor", offered),
-        f"{run.gen.get('cpu_pct', 0):.0f} + {run.cpu['mosquitto']:.0f} + "
-        f"{run.got.get('cpu_pct', 0):.0f}",
-        f"{run.load[0]:.1f}–{run.load[1]:.1f}",
+        *_cpu_columns(run, "predictor", offered),
     ]
 
 
@@ -396,8 +392,16 @@ async def bench_twin(gloves: int, seconds: float) -> list[str]:
         f"{rate:.0f} states/s",
         f"{p50:.1f} / {p99:.1f} (sample sent → first state showing it)",
         f"{sup:,} / {stale:,} of {offered * run.seconds:,.0f}",
-        f"{run.cpu['twin_state']:.0f}",
-        run.cpu_us("twin_state", offered),
+        *_cpu_columns(run, "twin_state", offered),
+    ]
+
+
+def _cpu_columns(run: Any, service: str, offered: float) -> list[str]:
+    """The table's last columns: the service's CPU %, its µs per input message, the load
+    generator's, broker's and measurer's CPU %, and the load average over the run."""
+    return [
+        f"{run.cpu[service]:.0f}",
+        run.cpu_us(service, offered),
         f"{run.gen.get('cpu_pct', 0):.0f} + {run.cpu['mosquitto']:.0f} + "
         f"{run.got.get('cpu_pct', 0):.0f}",
         f"{run.load[0]:.1f}–{run.load[1]:.1f}",
@@ -428,11 +432,7 @@ async def bench_arm(flood: float, seconds: float) -> list[str]:
         f"≤ {hist_pct(text, name, 50):g} / ≤ {hist_pct(text, name, 99):g} (sample in → frame "
         "out, its histogram)",
         f"{sup:,} / {stale:,} of {offered * run.seconds:,.0f}",
-        f"{run.cpu['arm_commander']:.0f}",
-        run.cpu_us("arm_commander", offered),
-        f"{run.gen.get('cpu_pct', 0):.0f} + {run.cpu['mosquitto']:.0f} + "
-        f"{run.got.get('cpu_pct', 0):.0f}",
-        f"{run.load[0]:.1f}–{run.load[1]:.1f}",
+        *_cpu_columns(run, "arm_commander", offered),
     ]
 
 
