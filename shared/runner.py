@@ -37,6 +37,17 @@ S = TypeVar("S", bound=ServiceSettings)
 _SCALARS = (str, int, float, bool, Path)
 
 
+def cancel_on_signals(task: asyncio.Task[Any] | None = None) -> None:
+    """SIGINT and SIGTERM cancel `task` (the current one): a clean stop even when the process
+    was started with SIGINT ignored (a background job of a non-interactive shell)."""
+    task = task or asyncio.current_task()
+    if task is None:
+        return
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, task.cancel)
+
+
 def make_bus(service: str, bus: BusSettings, settings: ServiceSettings, version: str = "") -> Bus:
     return Bus(
         service,
@@ -90,11 +101,7 @@ def run_service(
         event(log, logging.INFO, "metrics_listening", port=settings.metrics_port)
 
     async def main() -> None:
-        task = asyncio.current_task()
-        loop = asyncio.get_running_loop()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            if task is not None:
-                loop.add_signal_handler(sig, task.cancel)
+        cancel_on_signals()
         try:
             await serve(bus, body)
         except asyncio.CancelledError:

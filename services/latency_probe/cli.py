@@ -30,6 +30,7 @@ def emulate(
     """Relay TCP from LISTEN to UPSTREAM, delaying each direction (until Ctrl-C)."""
     from services.latency_probe.emulator import Relay
     from services.latency_probe.netmodel import parse_model
+    from shared.runner import cancel_on_signals
 
     try:
         up_model = parse_model(up, seed)
@@ -38,6 +39,7 @@ def emulate(
         raise typer.BadParameter(str(exc)) from None
 
     async def main() -> None:
+        cancel_on_signals()
         relay = Relay(
             upstream_host,
             upstream_port,
@@ -53,6 +55,8 @@ def emulate(
         )
         try:
             await relay.serve_forever()
+        except asyncio.CancelledError:
+            pass  # Ctrl-C or SIGTERM: a clean stop
         finally:
             await relay.stop()
 

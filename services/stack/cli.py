@@ -6,7 +6,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import importlib
-import signal
 import sys
 from pathlib import Path
 from typing import Annotated, Literal
@@ -126,9 +125,9 @@ def up_command(
     result: list[int] = []
 
     async def main() -> None:
-        task = asyncio.current_task()
-        if task is not None:
-            asyncio.get_running_loop().add_signal_handler(signal.SIGTERM, task.cancel)
+        from shared.runner import cancel_on_signals
+
+        cancel_on_signals()
         result.append(
             await up(
                 UpOptions(
@@ -149,7 +148,7 @@ def up_command(
             )
         )
 
-    with contextlib.suppress(KeyboardInterrupt):
+    with contextlib.suppress(KeyboardInterrupt, asyncio.CancelledError):
         asyncio.run(main())
     sys.exit(result[0] if result else 0)
 

@@ -116,3 +116,33 @@ async def test_no_user_can_write_another_services_status_and_ids_are_unique(
     await asyncio.sleep(0.5)
     assert not any(s == "twin_state" and m.state == "offline" for s, m in seen)
     assert twin_a.connected.is_set()  # nobody pushed the twin off the broker
+
+
+async def test_in_order_every_sample_reaches_a_slow_handler_and_stale_ones_go_to_on_stale(
+    make_bus: BusFactory,
+) -> None:
+    fresh: list[int] = []
+    stale: list[int] = []
+
+    async def slow(msg: GloveSample, params: Mapping[str, str]) -> None:
+        fresh.append(msg.seq)
+        await asyncio.sleep(0.03)  # 20 samples in 0.2 s: the later ones wait past 100 ms
+
+    async def history(msg: GloveSample, params: Mapping[str, str]) -> None:
+        stale.append(msg.seq)
+
+    def setup(b: object) -> None:
+        b.subscribe(GLOVE_SAMPLE, slow, in_order=True, on_stale=history)  # type: ignore[attr-defined]
+
+    await make_bus("pred", user="predictor", setup=setup)
+    glove = await make_bus("ingest", user="glove_ingest")
+    for i in range(20):
+        await glove.publish(GLOVE_SAMPLE, sample(i), glove="g1")
+    async with asyncio.timeout(10):
+        while len(fresh) + len(stale) < 20:
+            await asyncio.sleep(0.01)
+    await asyncio.sleep(0.2)
+    assert sorted(fresh + stale) == list(range(20))  # none lost, none twice
+    assert fresh == sorted(fresh) and stale == sorted(stale)  # each in order
+    assert fresh[:3] == [0, 1, 2]  # the first ones were fresh
+    assert stale  # and the backlog aged past the limit: history, not acted on

@@ -157,6 +157,9 @@ async def test_the_emulate_command_relays_until_interrupted() -> None:
             cwd=str(REPO_ROOT),
             stdout=asyncio.subprocess.PIPE,
             stderr=asyncio.subprocess.PIPE,
+            # As a background job of a non-interactive shell starts it: SIGINT ignored. It
+            # must stop on SIGINT all the same.
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
         )
         assert proc.stdout is not None
         line = await asyncio.wait_for(proc.stdout.readline(), 30)
