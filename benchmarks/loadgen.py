@@ -34,6 +34,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 ROOT = Path(__file__).resolve().parents[1]
 SEQ, STAMP = 987654321, 1234567890123456789
+# A prediction's trajectory (v2): points 20–100 ms after the sample, as the predictor serves.
+POINT_OFFSETS_NS = tuple(h * 1_000_000 for h in (20, 40, 60, 80, 100))
 
 
 def cpu_s(pid: int | None = None) -> float:
@@ -85,7 +87,7 @@ class Templates:
 
     def __init__(self) -> None:
         from shared.recordings import load_recordings
-        from shared.schemas import GloveSample, HandAngles, Prediction
+        from shared.schemas import GloveSample, HandAngles, Prediction, TrajectoryPoint
 
         takes = load_recordings([ROOT / "tests" / "fixtures" / "asl_small"], "dynamic")
         rows = [row for take in takes for row in take.angles]
@@ -96,23 +98,39 @@ class Templates:
             s = GloveSample(glove="GLOVE", seq=SEQ, t_sense_ns=STAMP, hand=hand, source="replay")
             head, tail = s.model_dump_json().split('"GLOVE"')
             self.samples.append((head.encode() + b'"', b'"' + tail.encode()))
+            points = tuple(
+                TrajectoryPoint(t_target_ns=STAMP + dt, hand=hand) for dt in POINT_OFFSETS_NS
+            )
             p = Prediction(
                 glove="GLOVE",
                 seq=SEQ,
                 t_sense_ns=STAMP,
                 horizon_ms=20.0,
-                t_target_ns=STAMP,
+                t_target_ns=points[0].t_target_ns,
                 hand=hand,
+                points=points,
                 predictor="loadgen",
+                real=hand,  # as the predictor sends it (the twin's sample_input=fallback)
             )
             head, tail = p.model_dump_json().split('"GLOVE"')
             self.predictions.append((head.encode() + b'"', b'"' + tail.encode()))
 
     @staticmethod
-    def fill(parts: tuple[bytes, bytes], glove: bytes, seq: int, stamp: int) -> bytes:
+    def fill(
+        parts: tuple[bytes, bytes],
+        glove: bytes,
+        seq: int,
+        stamp: int,
+        offsets: tuple[int, ...] = (),
+    ) -> bytes:
+        """The template with its glove, seq and sense stamp; `offsets`: the prediction's
+        point stamps (`POINT_OFFSETS_NS` after the sense stamp)."""
         head, tail = parts
         s, t = str(seq).encode(), str(stamp).encode()
-        return head + glove + tail.replace(b"987654321", s, 1).replace(b"1234567890123456789", t)
+        out = tail.replace(str(SEQ).encode(), s, 1).replace(str(STAMP).encode(), t)
+        for dt in offsets:
+            out = out.replace(str(STAMP + dt).encode(), str(stamp + dt).encode())
+        return head + glove + out
 
 
 def run_publish(args: argparse.Namespace) -> None:
@@ -164,7 +182,9 @@ def run_publish(args: argparse.Namespace) -> None:
             buf += publish_packet(sample_topics[i], tpl.fill(parts, gb, tick, stamp))
             if psock is not None:
                 pp = tpl.predictions[(tick + i * shift) % n_rows]
-                pbuf += publish_packet(pred_topics[i], tpl.fill(pp, gb, tick, stamp))
+                pbuf += publish_packet(
+                    pred_topics[i], tpl.fill(pp, gb, tick, stamp, POINT_OFFSETS_NS)
+                )
         for _ in range(int(args.flood * period)):
             parts = tpl.samples[flood_seq % n_rows]
             payload = tpl.fill(parts, gloves[0].encode(), flood_seq, stamp)

@@ -368,8 +368,9 @@ async def bench_predictor(gloves: int, seconds: float) -> list[str]:
     ]
 
 
-def twin_env(tmp: Path) -> dict[str, str]:
+def twin_env(tmp: Path, sample_input: str = "always") -> dict[str, str]:
     return {
+        "GREENTWIN_TWIN_SAMPLE_INPUT": sample_input,
         "GREENTWIN_TWIN_HTTP_PORT": str(free_port()),
         "GREENTWIN_TWIN_DB_PATH": str(tmp / "twin.sqlite3"),
         "GREENTWIN_TWIN_MAX_GLOVES": "256",
@@ -378,17 +379,20 @@ def twin_env(tmp: Path) -> dict[str, str]:
     }
 
 
-async def bench_twin(gloves: int, seconds: float) -> list[str]:
+async def bench_twin(gloves: int, seconds: float, sample_input: str = "always") -> list[str]:
     with stack() as s:
-        p = s.start("twin_state", "twin_state", **twin_env(s.tmp))
+        p = s.start("twin_state", "twin_state", **twin_env(s.tmp, sample_input))
         await wait_metrics([p])
         run = await measured(s, ["state"], seconds, ["--gloves", str(gloves), "--predictions"])
     rate, p50, p99 = age(run.got, "state")
     sup, stale = drops(run, "twin_state")
-    offered = run.gen.get("hz_per_glove", 0) * gloves * 2
+    # fallback: the twin takes the predictions only (each carries its sample)
+    taken = 2 if sample_input == "always" else 1
+    offered = run.gen.get("hz_per_glove", 0) * gloves * taken
+    inputs = "samples + predictions" if taken == 2 else "predictions carrying their samples"
     return [
-        "twin_state",
-        f"{gloves} gloves × 50 Hz, samples + predictions",
+        f"twin_state ({sample_input})",
+        f"{gloves} gloves × 50 Hz, {inputs}",
         f"{rate:.0f} states/s",
         f"{p50:.1f} / {p99:.1f} (sample sent → first state showing it)",
         f"{sup:,} / {stale:,} of {offered * run.seconds:,.0f}",
@@ -472,22 +476,26 @@ async def services(args: argparse.Namespace) -> None:
     for g in args.predictor_gloves:
         plan.append(("predictor", g))
     for g in args.twin_gloves:
-        plan.append(("twin", g))
+        for mode in args.twin_input:
+            plan.append((f"twin:{mode}", g))
     for f in args.arm_floods:
         plan.append(("arm", f))
     for g in args.probe_gloves:
         plan.append(("probe", g))
     for what, x in plan:
+        what, _, mode = what.partition(":")
         if args.only and what not in args.only:
             continue
-        fn = {
-            "ingest": bench_ingest,
-            "predictor": bench_predictor,
-            "twin": bench_twin,
-            "arm": bench_arm,
-            "probe": bench_probe,
-        }[what]
-        row = await fn(int(x) if what != "arm" else x, args.seconds)  # type: ignore[operator]
+        if what == "twin":
+            row = await bench_twin(int(x), args.seconds, mode)
+        else:
+            fn = {
+                "ingest": bench_ingest,
+                "predictor": bench_predictor,
+                "arm": bench_arm,
+                "probe": bench_probe,
+            }[what]
+            row = await fn(int(x) if what != "arm" else x, args.seconds)  # type: ignore[operator]
         print("| " + " | ".join(row) + " |", flush=True)
 
 
@@ -536,7 +544,7 @@ async def pipeline(args: argparse.Namespace) -> None:
             if n > 1:
                 own["GREENTWIN_PREDICTOR_SHARD"] = f"{i}/{n}"
             procs.append(s.start("predictor", f"predictor-{i}of{n}", **own))
-        procs.append(s.start("twin_state", "twin_state", **twin_env(s.tmp)))
+        procs.append(s.start("twin_state", "twin_state", **twin_env(s.tmp, args.twin_input)))
         await wait_metrics(procs)
         for j in range(k):
             share = gloves // k + (1 if j < gloves % k else 0)
@@ -553,7 +561,8 @@ async def pipeline(args: argparse.Namespace) -> None:
         await wait_metrics(procs)
         run = await measured(s, ["sample", "predicted", "state"], args.seconds, None, warmup=5)
     print(
-        f"\n## {gloves} gloves × 50 Hz: {k} glove_ingest → {n} predictor → 1 twin_state\n\n"
+        f"\n## {gloves} gloves × 50 Hz: {k} glove_ingest → {n} predictor → 1 twin_state "
+        f"(sample_input={args.twin_input})\n\n"
         "| stage | arrived /s | age p50 ms | age p99 ms |\n|---|---|---|---|"
     )
     for kind, what in (
@@ -586,6 +595,12 @@ async def main() -> None:
     sv.add_argument("--ingest-gloves", type=ints, default=[50, 100, 150, 200])
     sv.add_argument("--predictor-gloves", type=ints, default=[20, 30, 40, 50])
     sv.add_argument("--twin-gloves", type=ints, default=[25, 50, 100])
+    sv.add_argument(
+        "--twin-input",
+        type=lambda t: t.split(","),
+        default=["always", "fallback"],
+        help="the twin's sample_input modes to measure",
+    )
     sv.add_argument("--arm-floods", type=ints, default=[0, 1000, 5000])
     sv.add_argument("--probe-gloves", type=ints, default=[50, 100])
     sv.add_argument("--only", type=lambda t: t.split(","), default=None)
@@ -598,6 +613,7 @@ async def main() -> None:
     pl.add_argument("--ingest", type=int, default=2)
     pl.add_argument("--shards", type=int, default=2)
     pl.add_argument("--seconds", type=float, default=15.0)
+    pl.add_argument("--twin-input", choices=("always", "fallback"), default="fallback")
     for p in (sv, sh, pl):
         p.add_argument("--profile", type=Path, default=None, help="cProfile each service here")
         p.add_argument("--mqtt-protocol", choices=("5", "3.1.1"), default="5")

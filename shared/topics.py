@@ -139,10 +139,11 @@ GLOVE_ONLINE = TopicSpec(
     True,
     None,
     ("glove_ingest",),
-    "A glove being served (retained): how predictor shards learn the ids they own.",
+    "A glove being served (retained): how predictor shards learn the ids they own, and the "
+    "twin (sample_input=fallback) the gloves to watch.",
     lane="control",
     identity=(("glove", "glove"),),
-    readers=("predictor",),
+    readers=("predictor", "twin_state"),
     own_write="glove",
 )
 GLOVE_PREDICTED = TopicSpec(

@@ -130,10 +130,13 @@ def sample_at(
     *,
     max_before_ns: int = MAX_BEFORE_NS,
     max_after_ns: int = MAX_AFTER_NS,
+    polyline: Sequence[Knot] | None = None,
 ) -> Sampled | None:
     """The hand at `t_ns` from the newest real sample and the prediction (either may be
-    None); None when the instant is too old or too far for both (see the module)."""
-    pts = knots(real, prediction)
+    None); None when the instant is too old or too far for both (see the module).
+    `polyline`: `knots(real, prediction)` when the caller keeps it (a consumer sampling
+    the same pair at many instants, as the twin does at every state)."""
+    pts = knots(real, prediction) if polyline is None else polyline
     got = sample_knots(pts, t_ns, max_before_ns=max_before_ns, max_after_ns=max_after_ns)
     if got is None:
         return None

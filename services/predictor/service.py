@@ -282,6 +282,7 @@ class Predictor:
                 "hand": head["hand"] if head is not None else s.hand,
                 "points": points,
                 "predictor": name,
+                "real": s.hand,
                 "hops": (*s.hops, hop)[-MAX_HOPS:],
             }
         )

@@ -56,3 +56,7 @@ REFUSED_IDS = Counter(
     "Messages of a glove or arm refused because the twin holds its maximum of them.",
     ["kind"],
 )
+SAMPLE_FALLBACK_GLOVES = Gauge(
+    "greentwin_twin_sample_fallback_gloves",
+    "With sample_input=fallback: gloves whose samples the twin takes (their predictions lapsed).",
+)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
 import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -16,6 +17,7 @@ from services.twin_state.auth import Principal
 from services.twin_state.events import EventLog
 from services.twin_state.hub import Hub, RateLimit
 from services.twin_state.physics import Physics
+from services.twin_state.sample_input import SampleFallback
 from services.twin_state.settings import TwinSettings
 from services.twin_state.state import TwinModel
 from shared.logs import LogSampler, event
@@ -26,6 +28,7 @@ from shared.schemas import (
     ArmState,
     ArmTarget,
     EStop,
+    GloveOnline,
     GloveSample,
     LatencyEstimate,
     Mode,
@@ -38,6 +41,7 @@ from shared.topics import (
     ARM_ESTOP,
     ARM_REPLY,
     ARM_STATE,
+    GLOVE_ONLINE,
     GLOVE_PREDICTED,
     GLOVE_SAMPLE,
     PROBE_ESTIMATE,
@@ -96,12 +100,28 @@ class TwinService:
         self._mode_lock = asyncio.Lock()
         self.last_push_ns = 0
         self.physics = Physics(settings.scene_file)  # the arm model and the scene
+        # sample_input=fallback: the gloves whose samples are taken (their predictions lapse)
+        self.fallback = (
+            SampleFallback(int(settings.prediction_gap_ms * 1e6), settings.max_gloves)
+            if settings.sample_input == "fallback"
+            else None
+        )
+        self._sample_filters: dict[str, str] = {}
 
     # -- wiring -------------------------------------------------------------------------
     def register(self) -> None:
         self.bus.subscribe(TWIN_MODE, self._on_mode)
-        self.bus.subscribe(GLOVE_SAMPLE, self._on_sample)
-        self.bus.subscribe(GLOVE_PREDICTED, self._on_prediction)
+        if self.fallback is None:
+            self.bus.subscribe(GLOVE_SAMPLE, self._on_sample)
+        else:
+            self.bus.subscribe(GLOVE_ONLINE, self._on_glove_online)
+        # A stale prediction still says the predictor serves the glove (the twin is behind,
+        # not the predictor): taking the glove's samples as well would put it further behind.
+        self.bus.subscribe(
+            GLOVE_PREDICTED,
+            self._on_prediction,
+            on_stale=None if self.fallback is None else self._on_stale_prediction,
+        )
         self.bus.subscribe(ARM_STATE, self._on_arm_state)
         self.bus.subscribe(ARM_REPLY, self._on_reply)
         self.bus.subscribe(PROBE_ESTIMATE, self._on_estimate)
@@ -111,7 +131,28 @@ class TwinService:
 
     async def run(self) -> None:
         await self._startup_mode()
-        await self._publisher()
+        async with asyncio.TaskGroup() as tg:
+            if self.fallback is not None:
+                tg.create_task(self._watch_predictions(self.fallback), name="twin.fallback")
+            tg.create_task(self._publisher(), name="twin.publisher")
+
+    async def _watch_predictions(self, fallback: SampleFallback) -> None:
+        """sample_input=fallback: subscribe the samples of a glove whose predictions lapsed,
+        unsubscribe them once its predictions keep coming again."""
+        period_s = fallback.gap_ns / 4e9
+        while True:
+            await asyncio.sleep(period_s)
+            start, stop = fallback.due(time.monotonic_ns())
+            for glove in start:
+                self._sample_filters[glove] = self.bus.subscribe(
+                    GLOVE_SAMPLE, self._on_sample, glove=glove
+                )
+                event(log, logging.INFO, "glove_samples_taken", glove=glove)
+            for glove in stop:
+                self.bus.unsubscribe(self._sample_filters.pop(glove))
+                event(log, logging.INFO, "glove_samples_left_to_predictions", glove=glove)
+            if start or stop:
+                metrics.SAMPLE_FALLBACK_GLOVES.set(len(fallback.subscribed))
 
     async def _reassert(self) -> None:
         """After a reconnect, publish the safety state again: a broker that restarted has
@@ -235,10 +276,33 @@ class TwinService:
             metrics.CORRECTION_DEG.observe(self.model.last_correction[1])
             self.model.last_correction = None
 
+    async def _on_glove_online(self, msg: GloveOnline, params: Mapping[str, str]) -> None:
+        assert self.fallback is not None  # subscribed with sample_input=fallback only
+        self.fallback.glove_online(msg.glove, msg.state == "online", time.monotonic_ns())
+
+    async def _on_stale_prediction(self, msg: Prediction, params: Mapping[str, str]) -> None:
+        assert self.fallback is not None
+        self.fallback.prediction(msg.glove, time.monotonic_ns())
+
     async def _on_prediction(self, msg: Prediction, params: Mapping[str, str]) -> None:
         if self.model.mode == "Digital2Digital":
             return
         before = dict(self.model.refused)
+        if self.fallback is not None:
+            self.fallback.prediction(msg.glove, time.monotonic_ns())
+            if msg.real is not None:
+                # The sample it was made from (its hops up to the predictor), validated as
+                # part of the prediction. Not carried: its `source`, which the twin never
+                # reads (left unset, so nothing can show a made-up one).
+                self.model.on_sample(
+                    GloveSample.model_construct(  # type: ignore[call-arg]
+                        glove=msg.glove,
+                        seq=msg.seq,
+                        t_sense_ns=msg.t_sense_ns,
+                        hand=msg.real,
+                        hops=msg.hops[:-1],
+                    )
+                )
         if self.model.on_prediction(msg):
             handle = self._waiting.pop(msg.glove, None)
             if handle is not None:

@@ -68,6 +68,17 @@ class TwinSettings(ServiceSettings):
         description="while a glove's predictions keep up with its samples, a new sample's "
         "state waits this long at most for the prediction made from it (0 = never waits)",
     )
+    sample_input: Literal["always", "fallback"] = Field(
+        "always",
+        description="always: every glove's samples and predictions; fallback: predictions "
+        "only (each carries its sample), a glove's samples only while its predictions lapse "
+        "— half the messages, for a twin of many gloves",
+    )
+    prediction_gap_ms: Annotated[float, Field(gt=0, le=10_000)] = Field(
+        100.0,
+        description="with sample_input=fallback: a glove with no prediction for this long "
+        "has its samples taken until predictions come again",
+    )
     max_gloves: Annotated[int, Field(ge=1, le=256)] = Field(
         64,
         description="gloves shown at once; past it a new glove takes the place of one silent "

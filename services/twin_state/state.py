@@ -31,7 +31,7 @@ from shared.schemas import (
     TwinState,
     now_ns,
 )
-from shared.trajectory import Sampled, sample_at
+from shared.trajectory import Knot, Sampled, knots, sample_at
 
 
 @dataclass
@@ -45,6 +45,9 @@ class _Hand:
     seen_ns: int = 0  # when this glove last spoke (for making room past the limit)
     view: HandView | None = None  # the last view built, reused while nothing changed
     view_key: tuple[object, ...] = ()
+    # the polyline of (real, predicted) as they were when it was built (trajectory.knots)
+    polyline: list[Knot] | None = None
+    polyline_of: tuple[object, object] = (None, None)
 
 
 @dataclass
@@ -213,12 +216,17 @@ class TwinModel:
         trajectory sampled there (`shared/trajectory.py`); None when that instant lies more
         than `prediction_stale_ns` past what is known (the real sample is shown then)."""
         t = t_ns if t_ns is not None else now_ns()
+        of = hand.polyline_of
+        if hand.polyline is None or of[0] is not hand.real or of[1] is not hand.predicted:
+            hand.polyline = knots(hand.real, hand.predicted)  # once per new input, not per state
+            hand.polyline_of = (hand.real, hand.predicted)
         return sample_at(
             t,
             hand.real,
             hand.predicted,
             max_before_ns=self.prediction_stale_ns,
             max_after_ns=self.prediction_stale_ns,
+            polyline=hand.polyline,
         )
 
     def shown(self, hand: _Hand, t_ns: int | None = None) -> str:

@@ -92,6 +92,11 @@ class Prediction(Message):
         description="the trajectory: strictly later instants, all after t_sense_ns",
     )
     predictor: Annotated[str, Field(min_length=1, max_length=64)]
+    real: HandAngles | None = Field(
+        default=None,
+        description="the hand of the sample `seq` itself: a consumer that takes predictions "
+        "only (the twin's `sample_input=fallback`) still knows the real hand",
+    )
     hops: Hops = ()
 
     @model_validator(mode="after")
