@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from services.predictor.baselines import ConstantVelocity, Hold, kalman_cv
 from services.predictor.model import PredictorModel, residual_base, residual_base_steps
+from services.predictor.selector_state import I64, INTP, SlotArrays
 
 F64 = npt.NDArray[np.float64]
 PredictFn = Callable[[npt.NDArray[np.floating], int], F64]
@@ -118,21 +120,6 @@ def bank_for_model(model: PredictorModel | None) -> CandidateBank:
     return CandidateBank(tuple(names), tuple(fns), tuple(steps))
 
 
-@dataclass
-class _State:
-    """One glove at one horizon."""
-
-    err: F64  # exponentially weighted squared error per candidate (C, J): J = 1 or per joint
-    chosen: npt.NDArray[np.intp]  # the served candidate (J,)
-    seen: int = 0  # truths scored
-    # target seq → candidates (C, 7), and with `combine` the combination's hand as row C
-    pending: dict[int, F64] = field(default_factory=dict)
-    # with combine: the candidates' errors' second moments (J, C, C), the combination's own
-    # recent error (J,); both start at zero, as `err` does (the same weighting)
-    cov: F64 = field(default_factory=lambda: np.zeros((0, 0, 0)))
-    comb_err: F64 = field(default_factory=lambda: np.zeros(0))
-
-
 class Selector:
     """Scores candidates per glove and horizon in hindsight; serves the best recent one.
 
@@ -196,35 +183,46 @@ class Selector:
         self.margin = margin
         self.warmup = warmup
         self.max_gloves = max_gloves
-        self._state: dict[str, dict[int, _State]] = {}
+        n_c = len(self.names)
+        # what is served, by code: a candidate's index, then BLEND and COMBINED
+        self._labels = (*self.names, BLEND, COMBINED)
+        self._blend, self._combined = n_c, n_c + 1
+        self._s = SlotArrays(n_c, self.n_cols, self.prior, combine=combine)
+        # glove → horizon → slot (insertion-ordered: the oldest glove is forgotten first)
+        self._slots: dict[str, dict[int, int]] = {}
+        self._retired: list[int] = []  # slots of gloves evicted during a call, freed after it
 
-    def _get(self, glove: str, k: int) -> _State:
-        per = self._state.get(glove)
+    def _slot(self, glove: str, k: int) -> int:
+        """The slot of (glove, k), made (zeroed) the first time."""
+        per = self._slots.get(glove)
         if per is None:
-            if len(self._state) >= self.max_gloves:  # bounded: forget the oldest glove
-                self._state.pop(next(iter(self._state)))
-            per = self._state[glove] = {}
-        st = per.get(k)
-        if st is None:
-            n_c, n_j = len(self.names), self.n_cols
-            st = per[k] = _State(
-                np.zeros((n_c, n_j)), chosen=np.full(n_j, self.prior, dtype=np.intp)
-            )
-            if self.combine:
-                st.cov, st.comb_err = np.zeros((n_j, n_c, n_c)), np.zeros(n_j)
-        return st
+            if len(self._slots) >= self.max_gloves:  # bounded: forget the oldest glove
+                self._retired.extend(self._slots.pop(next(iter(self._slots))).values())
+            per = self._slots[glove] = {}
+        s = per.get(k)
+        if s is None:
+            s = per[k] = self._s.new()
+        return s
+
+    def _release(self) -> None:
+        if self._retired:
+            self._s.free(self._retired)
+            self._retired = []
 
     def __contains__(self, glove: object) -> bool:
-        return glove in self._state
+        return glove in self._slots
 
     def forget(self, glove: str) -> None:
-        self._state.pop(glove, None)
+        per = self._slots.pop(glove, None)
+        if per:
+            self._s.free(list(per.values()))
 
     def reset_pending(self, glove: str) -> None:
         """The stream restarted (gap, restart, new take): what was aimed at later seqs will
         never be scored in the same frame; the recent errors stay (same glove)."""
-        for st in self._state.get(glove, {}).values():
-            st.pending.clear()
+        per = self._slots.get(glove)
+        if per:
+            self._s.p_count[list(per.values())] = 0
 
     def observe(self, glove: str, seq: int, truth: F64) -> None:
         """The true (normalized) hand of sample `seq` arrived: score what predicted it."""
@@ -233,70 +231,76 @@ class Selector:
     def observe_batch(self, gloves: Sequence[str], seqs: Sequence[int], truths: F64) -> None:
         """Several true samples (N, 7) at once (one glove may appear several times, in seq
         order): every candidate aimed at them is scored, the choices updated."""
-        hit: list[_State] = []
-        preds: list[F64] = []
+        slots: list[int] = []
         rows: list[int] = []
-        for i, (glove, seq) in enumerate(zip(gloves, seqs, strict=True)):
-            for st in self._state.get(glove, {}).values():
-                if not st.pending:
-                    continue
-                got = st.pending.pop(seq, None)
-                if st.pending and (len(st.pending) > 64 or next(iter(st.pending)) < seq):
-                    # targets the stream skipped (gaps, drops): never scored
-                    st.pending = {s: p for s, p in st.pending.items() if s > seq}
-                if got is not None:
-                    hit.append(st)
-                    preds.append(got)
-                    rows.append(i)
-        if not hit:
+        ranks: list[int] = []  # the how-manieth truth of its glove in this batch
+        times: dict[str, int] = {}
+        for i, glove in enumerate(gloves):
+            per = self._slots.get(glove)
+            if not per:
+                continue
+            rank = times.get(glove, 0)
+            times[glove] = rank + 1
+            slots += per.values()
+            rows += [i] * len(per)
+            ranks += [rank] * len(per)
+        if not slots:
             return
+        sl = np.asarray(slots, dtype=np.intp)
+        row = np.asarray(rows, dtype=np.intp)
+        seq = np.asarray(seqs, dtype=np.int64)[row]
+        if max(ranks) == 0:
+            self._score(sl, seq, truths[row])
+            return
+        order = np.asarray(ranks)
+        for r in range(max(ranks) + 1):  # a glove twice: its truths in order
+            at = order == r
+            self._score(sl[at], seq[at], truths[row[at]])
+
+    def _score(self, sl: INTP, seq: I64, truth: F64) -> None:
+        """Truths (M, 7) of `seq` for slots `sl` (each once): their targets scored."""
+        s = self._s
+        hit, preds = s.take(sl, seq)
+        if not len(preds):
+            return
+        if not hit.all():
+            sl, truth = sl[hit], truth[hit]
         n_c = len(self.names)
-        d_all = np.stack(preds) - truths[rows][:, None, :]  # (M, C[+1], 7)
+        d_all = preds - truth[:, None, :]  # (M, C[+1], 7)
         d = d_all[:, :n_c]
         e = d**2
         if not self.per_joint:
             e = e.mean(axis=2, keepdims=True)  # (M, C, 1)
-        outer = e_comb = None
+        a = 1.0 - self.decay
+        new = s.err[sl]
+        new *= self.decay
+        e *= a
+        new += e  # (M, C, J): decay · err + a · e
+        chosen = s.chosen[sl]  # (M, J)
+        best, at_best = _argmin1(new)  # (M, J) each
+        at_chosen = _pick1(new, chosen)
+        seen = s.seen[sl] + 1
+        switch = (at_best < (1.0 - self.margin) * at_chosen) & (seen >= self.warmup)[:, None]
+        s.err[sl], s.chosen[sl], s.seen[sl] = new, np.where(switch, best, chosen), seen
         if self.combine:
-            outer = np.einsum("mcj,mdj->mjcd", d, d)  # (M, 7, C, C)
+            dt = d.transpose(0, 2, 1)  # (M, 7, C)
+            outer = dt[:, :, :, None] * dt[:, :, None, :]  # (M, 7, C, C)
             e_comb = d_all[:, n_c, :] ** 2  # (M, 7)
             if not self.per_joint:
                 outer = outer.mean(axis=1, keepdims=True)
                 e_comb = e_comb.mean(axis=1, keepdims=True)
-        if len({id(st) for st in hit}) < len(hit):  # a glove twice in one batch: in order
-            for i, st in enumerate(hit):
-                self._update(
-                    [st],
-                    e[i : i + 1],
-                    None if outer is None else outer[i : i + 1],
-                    None if e_comb is None else e_comb[i : i + 1],
-                )
-            return
-        self._update(hit, e, outer, e_comb)
-
-    def _update(
-        self, states: Sequence[_State], e: F64, outer: F64 | None, e_comb: F64 | None
-    ) -> None:
-        a = 1.0 - self.decay
-        new = self.decay * np.stack([st.err for st in states]) + a * e  # (M, C, J)
-        chosen = np.stack([st.chosen for st in states])  # (M, J)
-        best = np.argmin(new, axis=1)  # (M, J)
-        at_best = np.take_along_axis(new, best[:, None, :], axis=1)[:, 0]
-        at_chosen = np.take_along_axis(new, chosen[:, None, :], axis=1)[:, 0]
-        seen = np.array([st.seen + 1 for st in states])
-        switch = (at_best < (1.0 - self.margin) * at_chosen) & (seen >= self.warmup)[:, None]
-        chosen = np.where(switch, best, chosen)
-        for i, st in enumerate(states):
-            st.err, st.chosen, st.seen = new[i], chosen[i], int(seen[i])
-        if outer is not None and e_comb is not None:
-            cov = self.decay * np.stack([st.cov for st in states]) + a * outer
-            comb = self.decay * np.stack([st.comb_err for st in states]) + a * e_comb
-            for i, st in enumerate(states):
-                st.cov, st.comb_err = cov[i], comb[i]
+            cov = s.cov[sl]
+            cov *= self.decay
+            outer *= a
+            cov += outer
+            s.cov[sl] = cov  # (M, J, C, C): decay · cov + a · outer
+            s.comb_err[sl] = self.decay * s.comb_err[sl] + a * e_comb
 
     def choose(self, glove: str, k: int) -> int:
         """The served candidate (per joint: the one serving the most joints)."""
-        return int(np.bincount(self._get(glove, k).chosen).argmax())
+        slot = self._slot(glove, k)
+        self._release()
+        return int(np.bincount(self._s.chosen[slot]).argmax())
 
     def serve(self, glove: str, seq: int, k: int, candidates: F64) -> tuple[str, F64]:
         """Remember the candidates (C, 7) made from the window ending at `seq` (aimed at
@@ -309,10 +313,11 @@ class Selector:
         self, gloves: Sequence[str], seqs: Sequence[int], k: int, candidates: F64
     ) -> tuple[list[str], F64]:
         """Candidates (C, N, 7) for N gloves at horizon k → served names and hands (N, 7)."""
-        states = [self._get(g, k) for g in gloves]
+        sl = np.asarray([self._slot(g, k) for g in gloves], dtype=np.intp)
         per_glove = np.transpose(candidates, (1, 0, 2))  # (N, C, 7)
-        targets = [seq + k for seq in seqs]
-        return self._serve(states, targets, per_glove)
+        targets = np.asarray(seqs, dtype=np.int64) + k
+        codes, hands = self._serve(sl, targets, per_glove, distinct=len(set(gloves)) == len(sl))
+        return [self._labels[c] for c in codes.tolist()], hands
 
     def serve_steps(
         self, gloves: Sequence[str], seqs: Sequence[int], ks: Sequence[int], candidates: F64
@@ -320,77 +325,142 @@ class Selector:
         """`serve_batch` at every horizon of `ks` in one pass: candidates (K, C, N, 7) →
         served names per horizon and hands (K, N, 7); each (glove, horizon) is its own state,
         exactly as with one `serve_batch` per horizon (selection, blend and combination)."""
-        n = len(gloves)
-        states = [self._get(g, k) for k in ks for g in gloves]
-        rows = np.transpose(candidates, (0, 2, 1, 3)).reshape(
-            len(ks) * n, *candidates.shape[1:2], -1
-        )
-        targets = [seqs[i % n] + ks[i // n] for i in range(len(states))]
-        names, hands = self._serve(states, targets, rows)
-        return [names[i * n : (i + 1) * n] for i in range(len(ks))], hands.reshape(len(ks), n, -1)
+        n, n_k = len(gloves), len(ks)
+        sl = self._steps_slots(gloves, ks)  # (K·N,), horizon-major
+        rows = np.transpose(candidates, (0, 2, 1, 3)).reshape(n_k * n, *candidates.shape[1:2], -1)
+        targets = (np.asarray(ks, dtype=np.int64)[:, None] + np.asarray(seqs, np.int64)).ravel()
+        distinct = len(set(gloves)) == n and len(set(ks)) == n_k
+        codes, hands = self._serve(sl, targets, rows, distinct=distinct)
+        labels = [self._labels[c] for c in codes.tolist()]
+        return [labels[i * n : (i + 1) * n] for i in range(n_k)], hands.reshape(n_k, n, -1)
+
+    def _steps_slots(self, gloves: Sequence[str], ks: Sequence[int]) -> INTP:
+        """The slots of every (k, glove), horizon-major; made as `serve_batch` per horizon
+        would make them (the first horizon's gloves first: the order a full table evicts in)."""
+        try:
+            got = [[self._slots[g][k] for k in ks] for g in gloves]
+        except KeyError:
+            return np.asarray([self._slot(g, k) for k in ks for g in gloves], dtype=np.intp)
+        return np.asarray(got, dtype=np.intp).T.ravel()
 
     def _serve(
-        self, states: Sequence[_State], targets: Sequence[int], per_row: F64
-    ) -> tuple[list[str], F64]:
-        """The choice for each state from its candidates (M, C, 7), remembered (with the
-        combination, when `combine`) to be scored at its target seq: names and hands (M, 7)."""
-        n_j = per_row.shape[2]
-        chosen = np.stack([st.chosen for st in states])  # (M, J)
+        self, sl: INTP, targets: I64, per_row: F64, *, distinct: bool
+    ) -> tuple[npt.NDArray[np.intp], F64]:
+        """The choice for each slot from its candidates (M, C, 7), remembered (with the
+        combination, when `combine`) to be scored at its target seq: what was served, by code
+        (see `_labels`), and the hands (M, 7)."""
+        s = self._s
+        n_m, n_c, n_j = per_row.shape
+        chosen = s.chosen[sl]  # (M, J)
         if chosen.shape[1] != n_j:
             chosen = np.repeat(chosen, n_j, axis=1)  # pooled: one choice for every joint
-        hands: F64 = np.take_along_axis(per_row, chosen[:, None, :], axis=1)[:, 0].copy()
+        hands = _pick1(per_row, chosen)  # (M, 7)
         single = (chosen == chosen[:, :1]).all(axis=1)
-        names = [self.names[c[0]] if one else BLEND for c, one in zip(chosen, single, strict=True)]
-        err = np.stack([st.err for st in states])  # (M, C, J)
+        codes = np.where(single, chosen[:, 0], self._blend)
+        err = s.err[sl]  # (M, C, J)
+        err_min = _argmin1(err)[1]  # (M, J)
+        seen = s.seen[sl]
         if self.blend > 0:
-            ready = np.array([st.seen >= self.warmup for st in states])
+            ready = seen >= self.warmup
             if ready.any():
+                # the near-best (within `blend_within` × the best), weighted ∝ error^−blend
                 er = np.maximum(err, 1e-12)
-                w = np.where(
-                    er <= self.blend_within * er.min(axis=1, keepdims=True),
-                    er ** (-self.blend),
-                    0.0,
-                )
-                w /= w.sum(axis=1, keepdims=True)
-                mixed = ((w > 0).sum(axis=1) > 1).any(axis=1)  # (M,)
+                near = er <= self.blend_within * np.maximum(err_min, 1e-12)[:, None, :]
+                w = np.where(near, er ** (-self.blend), 0.0)
+                w /= _sum1(w)[:, None, :]
+                mixed = (_sum1(near.view(np.int8)) > 1).any(axis=1)  # (M,)
                 use = ready & mixed
-                w = np.broadcast_to(w, (*w.shape[:2], n_j))
-                hands[use] = np.einsum("ncj,ncj->nj", w[use], per_row[use])
-                names = [BLEND if u else nm for u, nm in zip(use, names, strict=True)]
+                if use.any():
+                    w = np.broadcast_to(w, (n_m, n_c, n_j))
+                    if use.all():
+                        hands = np.einsum("ncj,ncj->nj", w, per_row)
+                    else:
+                        hands[use] = np.einsum("ncj,ncj->nj", w[use], per_row[use])
+                    codes[use] = self._blend
         if not self.combine:
-            for st, target, c in zip(states, targets, per_row, strict=True):
-                st.pending[target] = c
-            return names, hands
+            s.remember(sl, targets, per_row, distinct=distinct)
+            self._release()
+            return codes, hands
         # the combination (see the class): computed, remembered to be scored, served per joint
         # where its own recent error is at most the best candidate's
-        comb = hands.copy()  # until a combination exists, the selection stands in for it
-        ready = np.array([st.seen >= self.combine_after for st in states])
-        if ready.any():
-            cov = np.stack([st.cov for st, r in zip(states, ready, strict=True) if r])
-            diag = np.einsum("njcc->njc", cov)
-            eye = np.eye(cov.shape[-1])
-            reg = (1.0 - self.shrink) * cov + self.shrink * diag[..., None] * eye
-            reg += (1e-12 * diag.mean(axis=-1) + 1e-300)[..., None, None] * eye
-            w = np.linalg.solve(reg, np.ones((*reg.shape[:-1], 1)))[..., 0]  # (R, J, C)
-            w /= w.sum(axis=-1, keepdims=True)
-            w = np.broadcast_to(np.transpose(w, (0, 2, 1)), (len(w), w.shape[2], n_j))
-            comb[ready] = np.einsum("ncj,ncj->nj", w, per_row[ready])
-        remembered = np.concatenate([per_row, comb[:, None, :]], axis=1)  # (M, C + 1, 7)
-        for st, target, row in zip(states, targets, remembered, strict=True):
-            st.pending[target] = row
-        comb_err = np.stack([st.comb_err for st in states])  # (M, J)
-        use_c = ready[:, None] & (comb_err <= err.min(axis=1))
+        remembered = np.empty((n_m, n_c + 1, n_j))
+        remembered[:, :-1] = per_row
+        comb = remembered[:, -1]
+        comb[:] = hands  # until a combination exists, the selection stands in for it
+        ready = seen >= self.combine_after
+        every_ready = bool(ready.all())
+        if every_ready or ready.any():
+            comb[ready] = self._combination(
+                s.cov[sl] if every_ready else s.cov[sl[ready]],
+                per_row if every_ready else per_row[ready],
+            )
+        s.remember(sl, targets, remembered, distinct=distinct)
+        self._release()
+        comb_err = s.comb_err[sl]  # (M, J)
+        use_c = ready[:, None] & (comb_err <= err_min)
         if use_c.shape[1] != n_j:
             use_c = np.repeat(use_c, n_j, axis=1)
         if not use_c.any():
-            return names, hands
+            return codes, hands
         out: F64 = np.where(use_c, comb, hands)
-        every, some = use_c.all(axis=1), use_c.any(axis=1)
-        for i in np.flatnonzero(some):
-            names[i] = COMBINED if every[i] else BLEND
-        return names, out
+        every = np.asarray(use_c.all(axis=1))
+        some = np.asarray(use_c.any(axis=1))
+        codes[some] = np.where(every[some], self._combined, self._blend)
+        return codes, out
+
+    def _combination(self, cov: F64, per_row: F64) -> F64:
+        """The affine combination's hands (R, 7) from the error moments `cov` (R, J, C, C, a
+        copy: overwritten) and the candidates (R, C, 7): S's off-diagonal shrunk by `shrink`,
+        w = S⁻¹1 / 1ᵀS⁻¹1 per (row, column), all the systems in one batched solve."""
+        n_r, n_j, n_c = cov.shape[:3]
+        flat = cov.reshape(n_r, n_j, n_c * n_c)
+        diag = flat[..., :: n_c + 1].copy()  # (R, J, C)
+        reg = cov
+        reg *= 1.0 - self.shrink
+        on_diag = flat[..., :: n_c + 1]  # a view into reg
+        on_diag += self.shrink * diag
+        on_diag += (1e-12 * diag.mean(axis=-1) + 1e-300)[..., None]
+        w = np.linalg.solve(reg, np.ones((n_r, n_j, n_c, 1)))[..., 0]  # (R, J, C)
+        w /= w.sum(axis=-1, keepdims=True)
+        w = np.broadcast_to(np.transpose(w, (0, 2, 1)), (n_r, n_c, per_row.shape[2]))
+        out: F64 = np.einsum("ncj,ncj->nj", w, per_row)
+        return out
 
     def recent_error(self, glove: str, k: int) -> F64:
         """Per candidate, the recent error (mean over the joints when scored per joint)."""
-        out: F64 = self._get(glove, k).err.mean(axis=1)
+        slot = self._slot(glove, k)
+        self._release()
+        out: F64 = self._s.err[slot].mean(axis=1)
         return out
+
+
+def _argmin1(a: F64) -> tuple[INTP, F64]:
+    """`argmin` over axis 1 (the candidates) of (M, C, J) and the minimum itself (M, J), the
+    first of equal ones (as `np.argmin`): C − 1 comparisons of (M, J) slices, cheaper than
+    numpy's reduction over a short middle axis."""
+    best = np.zeros((a.shape[0], a.shape[2]), dtype=np.intp)
+    low = a[:, 0].copy()
+    for c in range(1, a.shape[1]):
+        lower = a[:, c] < low
+        best[lower] = c
+        np.minimum(low, a[:, c], out=low)
+    return best, low
+
+
+def _pick1(a: F64, index: INTP) -> F64:
+    """`a` (M, C, J) at the candidate `index` (M, J) per row and column: (M, J)."""
+    if not a.flags.c_contiguous:
+        out: F64 = np.take_along_axis(a, index[:, None, :], axis=1)[:, 0]
+        return out
+    n_m, n_c, n_j = a.shape
+    out = a.reshape(-1)[(np.arange(n_m)[:, None] * n_c + index) * n_j + np.arange(n_j)]
+    return out
+
+
+def _sum1(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
+    """Sum over axis 1 of (M, C, J) as C − 1 additions in order (what numpy's reduction over
+    that axis does, bitwise, and cheaper for a short axis)."""
+    out = a[:, 0].astype(np.int64 if a.dtype == np.int8 else a.dtype)
+    for c in range(1, a.shape[1]):
+        out += a[:, c]
+    return out
