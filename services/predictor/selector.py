@@ -32,6 +32,8 @@ StepsFn = Callable[[npt.NDArray[np.floating], Sequence[int]], F64]
 KALMAN_RATIO = 1e-2
 BLEND = "blend"
 COMBINED = "combined"
+# with at least this shrinkage the combination's systems are solved by `_solve_ones`
+SOLVE_BY_ELIMINATION = 0.01
 
 
 @dataclass(frozen=True)
@@ -420,7 +422,11 @@ class Selector:
         on_diag = flat[..., :: n_c + 1]  # a view into reg
         on_diag += self.shrink * diag
         on_diag += (1e-12 * diag.mean(axis=-1) + 1e-300)[..., None]
-        w = np.linalg.solve(reg, np.ones((n_r, n_j, n_c, 1)))[..., 0]  # (R, J, C)
+        w: F64
+        if self.shrink >= SOLVE_BY_ELIMINATION:
+            w = _solve_ones(reg)  # (R, J, C)
+        else:  # near-singular without shrinkage: LAPACK, with pivoting
+            w = np.linalg.solve(reg, np.ones((n_r, n_j, n_c, 1)))[..., 0].astype(np.float64)
         w /= w.sum(axis=-1, keepdims=True)
         w = np.broadcast_to(np.transpose(w, (0, 2, 1)), (n_r, n_c, per_row.shape[2]))
         out: F64 = np.einsum("ncj,ncj->nj", w, per_row)
@@ -463,4 +469,26 @@ def _sum1(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
     out = a[:, 0].astype(np.int64 if a.dtype == np.int8 else a.dtype)
     for c in range(1, a.shape[1]):
         out += a[:, c]
+    return out
+
+
+def _solve_ones(a: F64) -> F64:
+    """x = A⁻¹1 for every symmetric positive definite A (..., C, C): Gaussian elimination
+    without pivoting (backward stable for such matrices), vectorized over the matrices, about
+    three times faster than `np.linalg.solve`'s LAPACK call per 5 × 5 matrix. Scaled to unit
+    diagonal, the shrunk moments (1 − s)·S + s·diag(S) have their eigenvalues in
+    [s, (1 − s)·C + s], so with s ≥ `SOLVE_BY_ELIMINATION` the two solutions agree to float
+    rounding (≤ 1e−15 on the weights with s = 0.1)."""
+    n_c = a.shape[-1]
+    m = a.reshape(-1, n_c, n_c).transpose(1, 2, 0).copy()  # (C, C, B): one matrix per column
+    b = np.ones((n_c, m.shape[2]))
+    for k in range(n_c - 1):
+        f = m[k + 1 :, k] / m[k, k]  # (C − k − 1, B)
+        m[k + 1 :, k + 1 :] -= f[:, None] * m[k, k + 1 :][None]
+        b[k + 1 :] -= f * b[k]
+    x = np.empty_like(b)
+    for k in range(n_c - 1, -1, -1):
+        rest = b[k] - (m[k, k + 1 :] * x[k + 1 :]).sum(axis=0) if k < n_c - 1 else b[k]
+        x[k] = rest / m[k, k]
+    out: F64 = x.T.reshape(a.shape[:-1])
     return out
