@@ -122,6 +122,22 @@ def bank_for_model(model: PredictorModel | None) -> CandidateBank:
     return CandidateBank(tuple(names), tuple(fns), tuple(steps))
 
 
+class _Glove:
+    """One glove's slots: per horizon, and in the order they were made."""
+
+    __slots__ = ("by_k", "ks", "slots")
+
+    def __init__(self) -> None:
+        self.by_k: dict[int, int] = {}
+        self.ks: tuple[int, ...] = ()
+        self.slots: INTP = np.zeros(0, dtype=np.intp)
+
+    def add(self, k: int, slot: int) -> None:
+        self.by_k[k] = slot
+        self.ks = (*self.ks, k)
+        self.slots = np.append(self.slots, slot)
+
+
 class Selector:
     """Scores candidates per glove and horizon in hindsight; serves the best recent one.
 
@@ -190,20 +206,21 @@ class Selector:
         self._labels = (*self.names, BLEND, COMBINED)
         self._blend, self._combined = n_c, n_c + 1
         self._s = SlotArrays(n_c, self.n_cols, self.prior, combine=combine)
-        # glove → horizon → slot (insertion-ordered: the oldest glove is forgotten first)
-        self._slots: dict[str, dict[int, int]] = {}
+        # glove → its slots (insertion-ordered: the oldest glove is forgotten first)
+        self._gloves: dict[str, _Glove] = {}
         self._retired: list[int] = []  # slots of gloves evicted during a call, freed after it
 
     def _slot(self, glove: str, k: int) -> int:
         """The slot of (glove, k), made (zeroed) the first time."""
-        per = self._slots.get(glove)
+        per = self._gloves.get(glove)
         if per is None:
-            if len(self._slots) >= self.max_gloves:  # bounded: forget the oldest glove
-                self._retired.extend(self._slots.pop(next(iter(self._slots))).values())
-            per = self._slots[glove] = {}
-        s = per.get(k)
+            if len(self._gloves) >= self.max_gloves:  # bounded: forget the oldest glove
+                self._retired.extend(self._gloves.pop(next(iter(self._gloves))).by_k.values())
+            per = self._gloves[glove] = _Glove()
+        s = per.by_k.get(k)
         if s is None:
-            s = per[k] = self._s.new()
+            s = self._s.new()
+            per.add(k, s)
         return s
 
     def _release(self) -> None:
@@ -212,19 +229,19 @@ class Selector:
             self._retired = []
 
     def __contains__(self, glove: object) -> bool:
-        return glove in self._slots
+        return glove in self._gloves
 
     def forget(self, glove: str) -> None:
-        per = self._slots.pop(glove, None)
-        if per:
-            self._s.free(list(per.values()))
+        per = self._gloves.pop(glove, None)
+        if per is not None and per.ks:
+            self._s.free(list(per.by_k.values()))
 
     def reset_pending(self, glove: str) -> None:
         """The stream restarted (gap, restart, new take): what was aimed at later seqs will
         never be scored in the same frame; the recent errors stay (same glove)."""
-        per = self._slots.get(glove)
-        if per:
-            self._s.p_count[list(per.values())] = 0
+        per = self._gloves.get(glove)
+        if per is not None:
+            self._s.p_count[per.slots] = 0
 
     def observe(self, glove: str, seq: int, truth: F64) -> None:
         """The true (normalized) hand of sample `seq` arrived: score what predicted it."""
@@ -233,27 +250,22 @@ class Selector:
     def observe_batch(self, gloves: Sequence[str], seqs: Sequence[int], truths: F64) -> None:
         """Several true samples (N, 7) at once (one glove may appear several times, in seq
         order): every candidate aimed at them is scored, the choices updated."""
-        slots: list[int] = []
-        rows: list[int] = []
-        ranks: list[int] = []  # the how-manieth truth of its glove in this batch
-        times: dict[str, int] = {}
-        for i, glove in enumerate(gloves):
-            per = self._slots.get(glove)
-            if not per:
-                continue
-            rank = times.get(glove, 0)
-            times[glove] = rank + 1
-            slots += per.values()
-            rows += [i] * len(per)
-            ranks += [rank] * len(per)
-        if not slots:
+        got = [(i, per) for i, per in enumerate(map(self._gloves.get, gloves)) if per is not None]
+        if not got:
             return
-        sl = np.asarray(slots, dtype=np.intp)
-        row = np.asarray(rows, dtype=np.intp)
+        sl = np.concatenate([per.slots for _, per in got])
+        counts = [len(per.ks) for _, per in got]
+        row = np.repeat(np.asarray([i for i, _ in got], dtype=np.intp), counts)
         seq = np.asarray(seqs, dtype=np.int64)[row]
-        if max(ranks) == 0:
+        if len(set(gloves)) == len(gloves):
             self._score(sl, seq, truths[row])
             return
+        ranks: list[int] = []  # the how-manieth truth of its glove in this batch
+        times: dict[str, int] = {}
+        for (i, _), n in zip(got, counts, strict=True):
+            rank = times.get(gloves[i], 0)
+            times[gloves[i]] = rank + 1
+            ranks += [rank] * n
         order = np.asarray(ranks)
         for r in range(max(ranks) + 1):  # a glove twice: its truths in order
             at = order == r
@@ -339,11 +351,11 @@ class Selector:
     def _steps_slots(self, gloves: Sequence[str], ks: Sequence[int]) -> INTP:
         """The slots of every (k, glove), horizon-major; made as `serve_batch` per horizon
         would make them (the first horizon's gloves first: the order a full table evicts in)."""
-        try:
-            got = [[self._slots[g][k] for k in ks] for g in gloves]
-        except KeyError:
-            return np.asarray([self._slot(g, k) for k in ks for g in gloves], dtype=np.intp)
-        return np.asarray(got, dtype=np.intp).T.ravel()
+        ks = tuple(ks)
+        got = list(map(self._gloves.get, gloves))
+        if all(per is not None and per.ks == ks for per in got):
+            return np.stack([per.slots for per in got if per is not None], axis=1).ravel()
+        return np.asarray([self._slot(g, k) for k in ks for g in gloves], dtype=np.intp)
 
     def _serve(
         self, sl: INTP, targets: I64, per_row: F64, *, distinct: bool
