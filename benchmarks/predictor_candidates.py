@@ -11,8 +11,11 @@ the model (`candidate_steps_deg`, one actor call) and the selector's choice per 
 `--messages` a third row times building the N `Prediction` messages alone
 (`Predictor._prediction`, the whole trajectory each). `--selector earlier` times the selector
 from before issue 17 (pooled over the joints, no combination, half-life 25) on the same paths.
+`--split` also prints the trajectory row's three parts, timed in the same loop: the hindsight
+scoring (`observe_batch`, with the truths' normalization), the candidates
+(`candidate_steps_deg` and normalization) and the choice (`serve_steps`, back to degrees).
 
-    python benchmarks/predictor_candidates.py --repeat 300 --batches 1,10,100 --messages
+    python benchmarks/predictor_candidates.py --repeat 300 --batches 1,10,100 --messages --split
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -46,8 +50,9 @@ def main() -> None:
         help="earlier: pooled over the joints, no combination, half-life 25 (before issue 17)",
     )
     ap.add_argument("--messages", action="store_true", help="also build the Prediction messages")
+    ap.add_argument("--split", action="store_true", help="the trajectory row's parts apart")
     args = ap.parse_args()
-    options = (
+    options: dict[str, Any] = (
         {"per_joint": False, "combine": False, "halflife": 25.0}
         if args.selector == "earlier"
         else {}
@@ -65,6 +70,7 @@ def main() -> None:
     print(f"{'path':>11}{'gloves':>7}{'p50 µs/batch':>14}{'p99 µs/batch':>14}"
           f"{'p50 µs/glove':>14}{'p99 µs/glove':>14}")  # fmt: skip
     ks = tuple(sorted(model.horizons))
+    split: list[str] = []
     for n in (int(b) for b in args.batches.split(",")):
         walk = np.cumsum(rng.normal(0, 1.0, (args.repeat + 40, n, 7)), axis=0) + 20.0
         paths = ("one", "trajectory", "messages") if args.messages else ("one", "trajectory")
@@ -72,6 +78,7 @@ def main() -> None:
             sel = Selector(bank.names, **options)
             gloves = [f"g{i}" for i in range(n)]
             times = []
+            parts: list[tuple[float, float, float]] = []  # trajectory: scoring, candidates, choice
             for step in range(20, args.repeat + 20):
                 wins = np.transpose(walk[step - 19 : step + 1], (1, 0, 2))  # (n, 20, 7)
                 if path == "messages":  # the inputs of the message step, made untimed
@@ -93,13 +100,27 @@ def main() -> None:
                     _, hands = sel.serve_batch(gloves, [step] * n, k, cands)
                     norm.inverse(hands)
                 else:
+                    t1 = time.perf_counter()
                     many = norm.transform(candidate_steps_deg(bank, norm, wins, ks))
+                    t2 = time.perf_counter()
                     _, served = sel.serve_steps(gloves, [step] * n, ks, many)
                     to_message_range(norm.inverse(served).reshape(-1, 7))
+                    t3 = time.perf_counter()
+                    parts.append(((t1 - t0) * 1e6, (t2 - t1) * 1e6, (t3 - t2) * 1e6))
                 times.append((time.perf_counter() - t0) * 1e6)
             t = np.asarray(times[20:])
             p50, p99 = np.percentile(t, 50), np.percentile(t, 99)
             print(f"{path:>11}{n:>7}{p50:>14.1f}{p99:>14.1f}{p50 / n:>14.2f}{p99 / n:>14.2f}")
+            if parts:
+                per = np.asarray(parts[20:]) / n
+                q50, q99 = np.percentile(per, 50, axis=0), np.percentile(per, 99, axis=0)
+                cells = (f"{a:>10.2f}{b:>8.2f}" for a, b in zip(q50, q99, strict=True))
+                split.append(f"{n:>7}" + "".join(cells))
+    if args.split:
+        print("trajectory split, µs per glove (p50, p99 of each part on its own)")
+        heads = "".join(f"{h:>10}{'p99':>8}" for h in ("scoring", "candid.", "choice"))
+        print(f"{'gloves':>7}{heads}")
+        print("\n".join(split))
 
 
 def _sample(glove: str, seq: int, hand: np.ndarray) -> GloveSample:
