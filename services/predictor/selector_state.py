@@ -127,14 +127,18 @@ class SlotArrays:
                 self._grow_ring()
                 continue
             break
-        if (append | same).all():
-            place = np.where(append, (head + count) % self.ring, tail)
-            self.p_tgt[slots, place] = targets
-            self.p_row[slots, place] = rows
-            self.p_count[slots] = count + append
+        fast = append | same
+        every = bool(fast.all())
+        at = slice(None) if every else fast
+        place = np.where(append, (head + count) % self.ring, tail)[at]
+        self.p_tgt[slots[at], place] = targets[at]
+        self.p_row[slots[at], place] = rows[at]
+        self.p_count[slots[at]] = (count + append)[at]
+        if every:
             return
-        for s, t, row in zip(slots.tolist(), targets.tolist(), rows, strict=True):
-            self._remember_one(s, t, row)
+        late = np.flatnonzero(~fast)  # below the newest target waiting: put in order
+        for s, t, i in zip(slots[late].tolist(), targets[late].tolist(), late, strict=True):
+            self._remember_one(s, t, rows[i])
 
     def _remember_one(self, s: int, t: int, row: F64) -> None:
         """One target, kept in increasing order (an earlier target than the newest waiting is

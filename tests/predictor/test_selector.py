@@ -281,8 +281,10 @@ if __name__ == "__main__":
 def _same_as_the_frozen_selector(seed: int, ticks: int, **options: Any) -> set[str]:
     """The served selector and the frozen one driven by the same random calls (every entry
     point: `serve_steps`, `serve_batch`, `serve`, `observe_batch` with coalesced truths and a
-    glove twice, `observe`, gaps, restarts, `forget`, `choose`, `recent_error`), answering the
-    same at every call. Returns the names served."""
+    glove twice, `observe`, gaps, restarts, `forget`, `choose`, `recent_error`; an older
+    window served again, a dozen targets waiting at once), answering the same at every call.
+    Truths arrive in seq order per glove (between restarts), as in the service. Returns the
+    names served."""
     from tests.predictor.selector_reference import Selector as Reference
 
     rng = np.random.default_rng(seed)
@@ -360,6 +362,12 @@ def _same_as_the_frozen_selector(seed: int, ticks: int, **options: Any) -> set[s
                 for k in ks:
                     both("serve", g, seq[g], k, cands(g, k))
         g, k = gloves[int(rng.integers(len(gloves)))], ks[int(rng.integers(len(ks)))]
+        r = rng.random()
+        if r < 0.03:  # an older window served again: a target below the newest waiting
+            both("serve", g, seq[g] - 2, k, cands(g, k))
+        elif r < 0.04:  # a dozen targets ahead, none scored yet: more than a ring's 8 places
+            for q in range(seq[g] + 1, seq[g] + 13):
+                both("serve", g, q, 5, cands(g, 5))
         assert (g in new) == (g in old)
         assert new.choose(g, k) == old.choose(g, k)
         both("recent_error", g, k)
