@@ -297,17 +297,17 @@ class Selector:
         switch = (at_best < (1.0 - self.margin) * at_chosen) & (seen >= self.warmup)[:, None]
         s.err[sl], s.chosen[sl], s.seen[sl] = new, np.where(switch, best, chosen), seen
         if self.combine:
-            dt = d.transpose(0, 2, 1)  # (M, 7, C)
-            outer = dt[:, :, :, None] * dt[:, :, None, :]  # (M, 7, C, C)
+            i, j = s.pairs
+            outer = d[:, i, :] * d[:, j, :]  # (M, P, 7): the upper triangle of d dᵀ per joint
             e_comb = d_all[:, n_c, :] ** 2  # (M, 7)
             if not self.per_joint:
-                outer = outer.mean(axis=1, keepdims=True)
+                outer = outer.mean(axis=2, keepdims=True)
                 e_comb = e_comb.mean(axis=1, keepdims=True)
             cov = s.cov[sl]
             cov *= self.decay
             outer *= a
             cov += outer
-            s.cov[sl] = cov  # (M, J, C, C): decay · cov + a · outer
+            s.cov[sl] = cov  # (M, P, J): decay · cov + a · outer
             s.comb_err[sl] = self.decay * s.comb_err[sl] + a * e_comb
 
     def choose(self, glove: str, k: int) -> int:
@@ -423,22 +423,28 @@ class Selector:
         return codes, out
 
     def _combination(self, cov: F64, per_row: F64) -> F64:
-        """The affine combination's hands (R, 7) from the error moments `cov` (R, J, C, C, a
-        copy: overwritten) and the candidates (R, C, 7): S's off-diagonal shrunk by `shrink`,
-        w = S⁻¹1 / 1ᵀS⁻¹1 per (row, column), all the systems in one batched solve."""
-        n_r, n_j, n_c = cov.shape[:3]
-        flat = cov.reshape(n_r, n_j, n_c * n_c)
-        diag = flat[..., :: n_c + 1].copy()  # (R, J, C)
-        reg = cov
+        """The affine combination's hands (R, 7) from the packed error moments `cov`
+        (R, P, J) and the candidates (R, C, 7): S's off-diagonal shrunk by `shrink`,
+        w = S⁻¹1 / 1ᵀS⁻¹1 per (row, column), all the systems solved at once."""
+        n_r, _, n_j = cov.shape
+        n_c = per_row.shape[1]
+        i, j = self._s.pairs
+        at = np.zeros((n_c, n_c), dtype=np.intp)  # the packed place of each (c, d)
+        at[i, j] = at[j, i] = np.arange(len(i))
+        diag = cov[:, at[np.arange(n_c), np.arange(n_c)], :]  # (R, C, J)
+        reg = cov.transpose(1, 0, 2)[at]  # (C, C, R, J): one matrix per (row, column)
         reg *= 1.0 - self.shrink
-        on_diag = flat[..., :: n_c + 1]  # a view into reg
-        on_diag += self.shrink * diag
-        on_diag += (1e-12 * diag.mean(axis=-1) + 1e-300)[..., None]
+        tiny = 1e-12 * diag.mean(axis=1) + 1e-300  # (R, J)
+        for c in range(n_c):
+            reg[c, c] += self.shrink * diag[:, c]
+            reg[c, c] += tiny
         w: F64
         if self.shrink >= SOLVE_BY_ELIMINATION:
-            w = _solve_ones(reg)  # (R, J, C)
+            x = _solve_ones(reg.reshape(n_c, n_c, n_r * n_j))  # (C, R·J)
+            w = x.T.reshape(n_r, n_j, n_c)
         else:  # near-singular without shrinkage: LAPACK, with pivoting
-            w = np.linalg.solve(reg, np.ones((n_r, n_j, n_c, 1)))[..., 0].astype(np.float64)
+            a = reg.transpose(2, 3, 0, 1)  # (R, J, C, C)
+            w = np.linalg.solve(a, np.ones((n_r, n_j, n_c, 1)))[..., 0].astype(np.float64)
         w /= w.sum(axis=-1, keepdims=True)
         w = np.broadcast_to(np.transpose(w, (0, 2, 1)), (n_r, n_c, per_row.shape[2]))
         out: F64 = np.einsum("ncj,ncj->nj", w, per_row)
@@ -484,15 +490,15 @@ def _sum1(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
     return out
 
 
-def _solve_ones(a: F64) -> F64:
-    """x = A⁻¹1 for every symmetric positive definite A (..., C, C): Gaussian elimination
+def _solve_ones(m: F64) -> F64:
+    """x = A⁻¹1 (C, B) for every symmetric positive definite A = m[:, :, b] of `m` (C, C, B),
+    overwritten: Gaussian elimination
     without pivoting (backward stable for such matrices), vectorized over the matrices, about
     three times faster than `np.linalg.solve`'s LAPACK call per 5 × 5 matrix. Scaled to unit
     diagonal, the shrunk moments (1 − s)·S + s·diag(S) have their eigenvalues in
     [s, (1 − s)·C + s], so with s ≥ `SOLVE_BY_ELIMINATION` the two solutions agree to float
     rounding (≤ 1e−15 on the weights with s = 0.1)."""
-    n_c = a.shape[-1]
-    m = a.reshape(-1, n_c, n_c).transpose(1, 2, 0).copy()  # (C, C, B): one matrix per column
+    n_c = m.shape[0]
     b = np.ones((n_c, m.shape[2]))
     for k in range(n_c - 1):
         f = m[k + 1 :, k] / m[k, k]  # (C − k − 1, B)
@@ -502,5 +508,4 @@ def _solve_ones(a: F64) -> F64:
     for k in range(n_c - 1, -1, -1):
         rest = b[k] - (m[k, k + 1 :] * x[k + 1 :]).sum(axis=0) if k < n_c - 1 else b[k]
         x[k] = rest / m[k, k]
-    out: F64 = x.T.reshape(a.shape[:-1])
-    return out
+    return x

@@ -3,12 +3,13 @@ serving a batch are a few numpy operations over every row at once instead of a P
 over per-(glove, horizon) objects (`selector.py` says what the numbers mean).
 
 Each slot holds the recent errors (C, J), the served candidate per column (J,), the number of
-truths scored, with the combination its errors' second moments (J, C, C) and its own recent
-error (J,), and the predictions waiting for their truth: a first-in first-out ring of
-(target seq, candidates (C[+1], 7)) in increasing target order (the service remembers each
-(glove, horizon)'s targets in increasing order: it serves each glove's newest sample, and a
-gap or restart drops them). Rings start with 8 places (five steps wait at most five targets)
-and double when one is full. Slots of forgotten gloves are reused.
+truths scored, with the combination its errors' second moments (symmetric: their upper
+triangles packed, (C·(C + 1)/2, J)) and its own recent error (J,), and the predictions waiting
+for their truth: a first-in first-out ring of (target seq, candidates (C[+1], 7)) in
+increasing target order (the service remembers each (glove, horizon)'s targets in increasing
+order: it serves each glove's newest sample, and a gap or restart drops them; a target below
+the newest waiting is put in its place). Rings start with 8 places (five steps wait at most
+five targets) and double when one is full. Slots of forgotten gloves are reused.
 """
 
 from __future__ import annotations
@@ -35,7 +36,9 @@ class SlotArrays:
         self.err: F64 = np.zeros((0, n_c, n_j))
         self.chosen: INTP = np.zeros((0, n_j), dtype=np.intp)
         self.seen: I64 = np.zeros(0, dtype=np.int64)
-        self.cov: F64 = np.zeros((0, n_j, n_c, n_c))
+        # the upper triangle of each column's moments, packed: pair p = (pairs[0][p], pairs[1][p])
+        self.pairs = np.triu_indices(n_c)
+        self.cov: F64 = np.zeros((0, len(self.pairs[0]), n_j))  # (S, P, J)
         self.comb_err: F64 = np.zeros((0, n_j))
         self.p_tgt: I64 = np.zeros((0, ring), dtype=np.int64)  # target seq per ring place
         self.p_row: F64 = np.zeros((0, ring, self.width, 7))
