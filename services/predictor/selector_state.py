@@ -44,7 +44,7 @@ class SlotArrays:
         self.p_row: F64 = np.zeros((0, ring, self.width, 7))
         self.p_head: I64 = np.zeros(0, dtype=np.int64)  # ring place of the oldest target
         self.p_count: I64 = np.zeros(0, dtype=np.int64)  # targets waiting
-        self._free: list[int] = []  # a stack: the lowest slot on top
+        self._free: list[int] = []  # a stack of unused slots
 
     def new(self) -> int:
         if not self._free:
@@ -61,8 +61,7 @@ class SlotArrays:
 
     def free(self, slots: list[int]) -> None:
         self.p_count[slots] = 0
-        self._free.extend(sorted(slots, reverse=True))
-        self._free.sort(reverse=True)
+        self._free.extend(slots)
 
     def _grow(self, cap: int) -> None:
         def more(a: A) -> A:
@@ -77,8 +76,7 @@ class SlotArrays:
         self.p_tgt, self.p_row = more(self.p_tgt), more(self.p_row)
         self.p_head, self.p_count = more(self.p_head), more(self.p_count)
         self.cap = cap
-        self._free = list(range(cap - 1, old - 1, -1)) + self._free
-        self._free.sort(reverse=True)
+        self._free = list(range(cap - 1, old - 1, -1)) + self._free  # the lowest on top
 
     def _grow_ring(self) -> None:
         """Every ring twice as long, each slot's targets moved to places 0…count−1."""
