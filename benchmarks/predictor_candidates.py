@@ -11,11 +11,20 @@ the model (`candidate_steps_deg`, one actor call) and the selector's choice per 
 `--messages` a third row times building the N `Prediction` messages alone
 (`Predictor._prediction`, the whole trajectory each). `--selector earlier` times the selector
 from before issue 17 (pooled over the joints, no combination, half-life 25) on the same paths.
-`--split` also prints the trajectory row's three parts, timed in the same loop: the hindsight
-scoring (`observe_batch`, with the truths' normalization), the candidates
-(`candidate_steps_deg` and normalization) and the choice (`serve_steps`, back to degrees).
+`--selector frozen` times the copy of the selector as it was before it was vectorized
+(`tests/predictor/selector_reference.py`). `--split` also prints the trajectory row's three
+parts, timed in the same loop: the hindsight scoring (`observe_batch`, with the truths'
+normalization), the candidates (`candidate_steps_deg` and normalization) and the choice
+(`serve_steps`, back to degrees).
+
+`--equivalence PATH...` times nothing: it replays the takes under PATH (each person one glove,
+all of them in each batch, each take a gap) through the served selector and the frozen copy
+side by side, every step of the trajectory, and prints how many served names differ and the
+largest difference of a served hand.
 
     python benchmarks/predictor_candidates.py --repeat 300 --batches 1,10,100 --messages --split
+    python benchmarks/predictor_candidates.py --model services/predictor/models/people_001-015.pt \
+        --equivalence ../shared/data/asl_dataglove/016 ../shared/data/asl_dataglove/017
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from services.predictor.data import WINDOW, load_takes
 from services.predictor.engine import candidate_steps_deg, candidates_deg, to_message_range
 from services.predictor.model import PredictorModel
 from services.predictor.selector import Selector, bank_for_model
@@ -45,12 +55,14 @@ def main() -> None:
     ap.add_argument("--horizon-ms", type=int, default=20)
     ap.add_argument(
         "--selector",
-        choices=("default", "earlier"),
+        choices=("default", "earlier", "frozen"),
         default="default",
-        help="earlier: pooled over the joints, no combination, half-life 25 (before issue 17)",
+        help="earlier: pooled over the joints, no combination, half-life 25 (before issue 17); "
+        "frozen: the selector before it was vectorized",
     )
     ap.add_argument("--messages", action="store_true", help="also build the Prediction messages")
     ap.add_argument("--split", action="store_true", help="the trajectory row's parts apart")
+    ap.add_argument("--equivalence", type=Path, nargs="+", help="replay these takes instead")
     args = ap.parse_args()
     options: dict[str, Any] = (
         {"per_joint": False, "combine": False, "halflife": 25.0}
@@ -59,6 +71,14 @@ def main() -> None:
     )
     torch.set_num_threads(1)
     model = PredictorModel.load(args.model)
+    if args.equivalence:
+        equivalence(model, args.equivalence)
+        return
+    make: Any = Selector
+    if args.selector == "frozen":
+        from tests.predictor.selector_reference import Selector as Frozen
+
+        make = Frozen
     bank = bank_for_model(model)
     norm = model.normalizer
     k = args.horizon_ms // 20
@@ -75,7 +95,7 @@ def main() -> None:
         walk = np.cumsum(rng.normal(0, 1.0, (args.repeat + 40, n, 7)), axis=0) + 20.0
         paths = ("one", "trajectory", "messages") if args.messages else ("one", "trajectory")
         for path in paths:
-            sel = Selector(bank.names, **options)
+            sel = make(bank.names, **options)
             gloves = [f"g{i}" for i in range(n)]
             times = []
             parts: list[tuple[float, float, float]] = []  # trajectory: scoring, candidates, choice
@@ -121,6 +141,62 @@ def main() -> None:
         heads = "".join(f"{h:>10}{'p99':>8}" for h in ("scoring", "candid.", "choice"))
         print(f"{'gloves':>7}{heads}")
         print("\n".join(split))
+
+
+def equivalence(model: PredictorModel, paths: list[Path]) -> None:
+    """The served selector and the frozen copy fed the same batches (see the module)."""
+    from tests.predictor.selector_reference import Selector as Frozen
+
+    bank, norm = bank_for_model(model), model.normalizer
+    ks = tuple(sorted(model.horizons))
+    ts = load_takes(paths, "all")
+    people = sorted({t.user for t in ts.takes})
+    takes = {
+        u: [a for t, a in zip(ts.takes, ts.angles, strict=True) if t.user == u] for u in people
+    }
+    cands: dict[str, list[np.ndarray]] = {u: [] for u in people}  # per take (K, C, N, 7)
+    for u in people:
+        for a in takes[u]:
+            idx = np.arange(WINDOW - 1, len(a))
+            win = a[idx[:, None] + np.arange(-WINDOW + 1, 1)[None, :]]
+            cands[u].append(norm.transform(candidate_steps_deg(bank, norm, win, ks)))
+    plan = {u: [(i, p) for i, a in enumerate(takes[u]) for p in range(len(a))] for u in people}
+    new, old = Selector(bank.names), Frozen(bank.names)
+    served = differ = combined = 0
+    worst = 0.0
+    for t in range(max(len(v) for v in plan.values())):
+        seen: list[tuple[str, int, np.ndarray]] = []
+        batch: list[tuple[str, int, np.ndarray]] = []
+        for u in (u for u in people if t < len(plan[u])):
+            i, p = plan[u][t]
+            seq = 100_000 * i + p
+            if p == 0:  # a new take: a gap
+                new.reset_pending(u)
+                old.reset_pending(u)
+            else:
+                seen.append((u, seq, norm.transform(takes[u][i][p][None])[0]))
+            if p >= WINDOW - 1:
+                batch.append((u, seq, cands[u][i][:, :, p - WINDOW + 1]))
+        if seen:
+            truth = np.stack([a for _, _, a in seen])
+            for sel in (new, old):
+                sel.observe_batch([g for g, _, _ in seen], [q for _, q, _ in seen], truth)
+        if not batch:
+            continue
+        gloves, seqs = [g for g, _, _ in batch], [q for _, q, _ in batch]
+        c = np.stack([c for _, _, c in batch], axis=2)  # (K, C, N, 7)
+        names_a, hands_a = new.serve_steps(gloves, seqs, ks, c)
+        names_b, hands_b = old.serve_steps(gloves, seqs, ks, c)
+        served += len(gloves) * len(ks)
+        for row_a, row_b in zip(names_a, names_b, strict=True):
+            differ += sum(a != b for a, b in zip(row_a, row_b, strict=True))
+            combined += row_a.count("combined")
+        worst = max(worst, float(np.abs(hands_a - hands_b).max()))
+    print(
+        f"{', '.join(str(p) for p in paths)}: {len(people)} gloves, {served} (glove, step) "
+        f"served, {combined} of them 'combined'; names differing: {differ}; largest "
+        f"|served hand − frozen's|: {worst:.2g} (normalized units)"
+    )
 
 
 def _sample(glove: str, seq: int, hand: np.ndarray) -> GloveSample:
