@@ -170,6 +170,11 @@ class Selector:
     100 ms (docs/bench/predictor.md): against the earlier default (pooled over the joints,
     no combination, half-life 25) they cut the served error on 013–015 from 0.622 to 0.573 ×
     hold at 20 ms and from 0.484 to 0.457 × at 100 ms.
+
+    The state is arrays with one row per (glove, horizon) (`selector_state.py`), so a batch
+    of truths is scored, and a batch of (glove, horizon) served, by numpy operations over all
+    its rows at once; it serves what the earlier per-(glove, horizon) objects served (names
+    the same, hands to float rounding: `tests/predictor/test_selector.py`).
     """
 
     def __init__(
@@ -340,6 +345,8 @@ class Selector:
         served names per horizon and hands (K, N, 7); each (glove, horizon) is its own state,
         exactly as with one `serve_batch` per horizon (selection, blend and combination)."""
         n, n_k = len(gloves), len(ks)
+        if not n:
+            return [[] for _ in ks], np.zeros((n_k, 0, candidates.shape[-1]))
         sl = self._steps_slots(gloves, ks)  # (K·N,), horizon-major
         rows = np.transpose(candidates, (0, 2, 1, 3)).reshape(n_k * n, *candidates.shape[1:2], -1)
         targets = (np.asarray(ks, dtype=np.int64)[:, None] + np.asarray(seqs, np.int64)).ravel()
@@ -482,8 +489,8 @@ def _pick1(a: F64, index: INTP) -> F64:
 
 
 def _sum1(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
-    """Sum over axis 1 of (M, C, J) as C − 1 additions in order (what numpy's reduction over
-    that axis does, bitwise, and cheaper for a short axis)."""
+    """Sum over axis 1 of (M, C, J) as C − 1 additions in order (the order numpy's reduction
+    over that axis adds in, so the same sums, and cheaper for a short axis)."""
     out = a[:, 0].astype(np.int64 if a.dtype == np.int8 else a.dtype)
     for c in range(1, a.shape[1]):
         out += a[:, c]
@@ -492,9 +499,9 @@ def _sum1(a: npt.NDArray[Any]) -> npt.NDArray[Any]:
 
 def _solve_ones(m: F64) -> F64:
     """x = A⁻¹1 (C, B) for every symmetric positive definite A = m[:, :, b] of `m` (C, C, B),
-    overwritten: Gaussian elimination
-    without pivoting (backward stable for such matrices), vectorized over the matrices, about
-    three times faster than `np.linalg.solve`'s LAPACK call per 5 × 5 matrix. Scaled to unit
+    which is overwritten: Gaussian elimination without pivoting (backward stable for such
+    matrices), vectorized over the matrices, about three times faster than
+    `np.linalg.solve`'s LAPACK call per 5 × 5 matrix. Scaled to unit
     diagonal, the shrunk moments (1 − s)·S + s·diag(S) have their eigenvalues in
     [s, (1 − s)·C + s], so with s ≥ `SOLVE_BY_ELIMINATION` the two solutions agree to float
     rounding (≤ 1e−15 on the weights with s = 0.1)."""
