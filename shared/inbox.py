@@ -8,11 +8,16 @@ states) keeps only the newest message per topic (one glove = one topic), served 
 across topics, with a bound on how many topics it holds. Observers that must see every message
 (the latency probe, recorders) take data topics through `stream`, a bounded FIFO served in turn
 with `data`. Every drop is counted.
+
+A standby session's inbox (`standby=True`, shared/mqtt.py) holds instead of serving: until
+`promote()` it discards data on receipt and keeps only the safety and control messages of the
+last `keep_s`, to be replayed when the standby takes over from a lost main session.
 """
 
 from __future__ import annotations
 
 import asyncio
+import time
 from collections import OrderedDict, deque
 from collections.abc import Callable
 from typing import Any, Literal
@@ -41,6 +46,8 @@ class Inbox(asyncio.Queue[aiomqtt.Message]):
         data_topics_max: int,
         stream_max: int,
         on_drop: DropHook,
+        standby: bool = False,
+        keep_s: float = 2.0,
     ) -> None:
         super().__init__()
         if min(control_max, data_topics_max, stream_max) < 1:
@@ -59,6 +66,11 @@ class Inbox(asyncio.Queue[aiomqtt.Message]):
         self._data: OrderedDict[str, aiomqtt.Message] = OrderedDict()
         self._control_ready = asyncio.Event()
         self._data_ready = asyncio.Event()
+        # A standby's: (monotonic s, message) of its last safety and control messages.
+        self._held: deque[tuple[float, aiomqtt.Message]] | None = (
+            deque(maxlen=control_max) if standby else None
+        )
+        self._keep_s = keep_s
 
     # -- aiomqtt's side ---------------------------------------------------------------------
     def put_nowait(self, item: aiomqtt.Message) -> None:
@@ -66,6 +78,9 @@ class Inbox(asyncio.Queue[aiomqtt.Message]):
         lane = self._route(topic)
         if lane is None:
             self._on_drop(topic, "unrouted")
+            return
+        if self._held is not None:
+            self._hold(topic, lane, item)
             return
         if lane == "data":
             self._put_data(topic, item)
@@ -91,6 +106,35 @@ class Inbox(asyncio.Queue[aiomqtt.Message]):
             return
         self._data[topic] = item
         self._data_ready.set()
+
+    def _hold(self, topic: str, lane: Lane, item: aiomqtt.Message) -> None:
+        """A standby's copy: the main session handles it. Data are discarded (counted);
+        safety and control are kept for `keep_s`, in case the main session is lost before
+        it handled them."""
+        held = self._held
+        assert held is not None
+        if lane == "data" or lane == "stream":
+            self._on_drop(topic, "standby_copy")
+            return
+        now = time.monotonic()
+        held.append((now, item))
+        while held[0][0] < now - self._keep_s:
+            held.popleft()
+
+    def promote(self) -> int:
+        """Serve from now on, starting with the safety and control messages kept from the
+        last `keep_s` (the bus drops those the lost session already handled): how many."""
+        held, self._held = self._held, None
+        since = time.monotonic() - self._keep_s
+        kept = [item for t, item in held or () if t >= since]
+        for item in kept:
+            self.put_nowait(item)
+        return len(kept)
+
+    @property
+    def standby(self) -> bool:
+        """Whether it still holds (a standby's, not promoted)."""
+        return self._held is not None
 
     async def get(self) -> aiomqtt.Message:
         """The next safety message, else the next control message."""

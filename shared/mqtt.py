@@ -12,6 +12,13 @@ before any handler sees it: schema, identity (payload ids equal the topic's), an
 data the age against now (older than `max_age_ms` is dropped, ahead by `max_future_ms` is
 refused). Handlers of the safety and control lanes run in their own task, so a slow data
 handler never delays an e-stop. Rejections are all counted and logged by sample.
+
+With several brokers (a cluster) the bus keeps a hot standby (`standby`): a second session on
+another node, subscribed to the same filters, without a will. While the main session is up
+the standby's inbox discards data on receipt and keeps its last seconds of safety and control
+messages; when the main session is lost the standby is promoted at once (a cluster node may
+accept no new session for seconds), replaying what it kept less what the lost session had
+already handled, and the next standby is set up in the background.
 """
 
 from __future__ import annotations
@@ -28,6 +35,7 @@ import time
 from collections import deque
 from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
 from dataclasses import dataclass
+from dataclasses import field as _field
 from types import TracebackType
 from typing import Any, Generic, Literal, Self, TypeVar, cast
 
@@ -57,6 +65,10 @@ _REFUSED = {4, 5, 134, 135, 138, 140}
 _NODELAY = (socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 # Where a topic matches several subscriptions, the most urgent lane takes it.
 _LANE_ORDER: dict[Lane, int] = {"safety": 0, "control": 1, "stream": 2, "data": 3}
+# A standby keeps its safety and control messages this long; as long after a promotion the
+# copies of what the lost session handled are dropped. Reasons of a drop that are not events.
+_STANDBY_KEEP_S = 2.0
+_QUIET_DROPS = frozenset({"superseded", "standby_copy", "duplicate"})
 
 
 class _UnreadProperties:
@@ -146,6 +158,22 @@ class _Subscription(Generic[M]):
     on_stale: Handler[M] | None = None
 
 
+@dataclass
+class _Standby:
+    """A connected, subscribed session on another broker, held until promoted or retired."""
+
+    client: aiomqtt.Client
+    inbox: Inbox
+    address: tuple[str, int]
+    client_id: str
+    stack: contextlib.AsyncExitStack  # its `_entered`, closed by whoever owns it last
+    done: asyncio.Event = _field(default_factory=asyncio.Event)  # promoted or retired
+    promoted: bool = False
+
+    def alive(self) -> bool:
+        return not self.client._disconnected.done()
+
+
 class Bus:
     """Typed publish and subscribe over one reconnecting MQTT 5 session.
 
@@ -205,6 +233,14 @@ class Bus:
         self._first_pending = False
         self._data_client: aiomqtt.Client | None = None
         self._data_task: asyncio.Task[None] | None = None
+        self._standby: _Standby | None = None
+        self._standby_task: asyncio.Task[None] | None = None
+        self._standby_on = settings.standby_on()
+        # Hashes of the safety and control messages dispatched last, and until when those
+        # are dropped when they come again (the promoted standby's copies).
+        self._handled: deque[int] = deque(maxlen=256)
+        self._dedupe_until = 0.0
+        self._drops: dict[tuple[str, str], Any] = {}
 
     @property
     def broker(self) -> tuple[str, int]:
@@ -247,6 +283,8 @@ class Bus:
             # Registered while connected: subscribe now (registrations made before the
             # session starts go out together in its one SUBSCRIBE).
             self._spawn(self._subscribe_late(client, topic_filter, spec.qos))
+        if self._standby is not None:
+            self._spawn(self._subscribe_late(self._standby.client, topic_filter, spec.qos))
         return topic_filter
 
     def unsubscribe(self, topic_filter: str) -> None:
@@ -257,6 +295,8 @@ class Bus:
         client = self._client
         if client is not None and self.connected.is_set():
             self._spawn(self._unsubscribe_late(client, topic_filter))
+        if self._standby is not None:
+            self._spawn(self._unsubscribe_late(self._standby.client, topic_filter))
 
     def on_connect(self, hook: Hook) -> None:
         """Run `hook` after every (re)connect and subscribe: re-publish safety state. When
@@ -366,6 +406,10 @@ class Bus:
         self._task.add_done_callback(self._on_run_done)
         if self.settings.data_session:
             self._data_task = asyncio.create_task(self._run_data(), name=f"{self.service}.pub")
+        if self._standby_on:
+            self._standby_task = asyncio.create_task(
+                self._run_standby(), name=f"{self.service}.standby"
+            )
         return self
 
     async def __aexit__(
@@ -376,10 +420,10 @@ class Bus:
     ) -> None:
         task = self._task
         assert task is not None
-        data_task = self._data_task
-        if data_task is not None:
-            data_task.cancel()
-            await asyncio.wait({data_task}, timeout=2.0)
+        for side in (self._data_task, self._standby_task):
+            if side is not None:
+                side.cancel()
+                await asyncio.wait({side}, timeout=2.0)
         while not task.done():
             # Again if need be: Python 3.11's wait_for can swallow a cancel (see below).
             task.cancel()
@@ -409,8 +453,12 @@ class Bus:
         while True:
             _raise_if_cancelling()
             sessions_before = self.sessions
+            standby = self._take_standby()
             try:
-                await self._session()
+                if standby is not None:
+                    await self._promoted(standby)
+                else:
+                    await self._session()
             except aiomqtt.MqttCodeError as exc:
                 self._mark("lost", str(exc))
                 self._check_refused(exc)
@@ -424,6 +472,8 @@ class Bus:
                 metrics.CONNECTED.labels(self.service).set(0)
             if self.sessions > sessions_before:
                 attempt = 0  # the link was up: start the backoff over
+            if self._standby is not None and self._standby.alive():
+                continue  # promoted at once
             # Fail over: the next broker of the cluster at once; back off only once every
             # broker has been tried.
             self._at = (self._at + 1) % len(self._addresses)
@@ -439,7 +489,7 @@ class Bus:
             _raise_if_cancelling()
             await asyncio.sleep(delay)
 
-    def _new_inbox(self) -> Inbox:
+    def _new_inbox(self, standby: bool = False) -> Inbox:
         s = self.settings
         return Inbox(
             self._route,
@@ -447,6 +497,8 @@ class Bus:
             data_topics_max=s.inbox_data_topics_max,
             stream_max=s.inbox_stream_max,
             on_drop=self._dropped_on_receipt,
+            standby=standby,
+            keep_s=_STANDBY_KEEP_S,
         )
 
     def _route(self, topic: str) -> Lane | None:
@@ -472,8 +524,11 @@ class Bus:
 
     def _dropped_on_receipt(self, topic: str, reason: str) -> None:
         name = self._route_of(topic)[1]
-        metrics.DROPPED.labels(self.service, name, reason).inc()
-        if reason != "superseded":  # latest-wins is the design, not an event
+        child = self._drops.get((name, reason))
+        if child is None:  # looked up once: a standby counts every message it discards
+            child = self._drops[name, reason] = metrics.DROPPED.labels(self.service, name, reason)
+        child.inc()
+        if reason not in _QUIET_DROPS:  # latest-wins and the standby are the design
             self._sampled(logging.WARNING, "message_dropped", name, reason, topic=topic)
 
     def _mark(self, what: str, detail: str = "") -> None:
@@ -538,7 +593,9 @@ class Bus:
     async def _session(self) -> None:
         host, port = self.broker
         inbox = self._new_inbox()
-        if self._fixed_client_id is None and self.timeline:
+        if self._fixed_client_id is not None:
+            self.client_id = self._fixed_client_id  # not a promoted standby's
+        elif self.timeline:
             self.client_id = unique_client_id(self.service)
         will = aiomqtt.Will(
             STATUS.topic(self.site, service=self.identity, instance=self.instance),
@@ -550,52 +607,173 @@ class Bus:
         self._mark("connect", f"{host}:{port}")
         async with _entered(client):
             self._mark("connack", f"{host}:{port}")
-            self._client = client
-            self.inbox = inbox
-            if self.sessions:
-                metrics.RECONNECTS.labels(self.service).inc()
-            self.sessions += 1
-            filters = list(dict.fromkeys((x.filter, self._sub_qos(x.spec)) for x in self._subs))
+            filters = self._filters()
             if filters:
                 _check_granted(filters, await client.subscribe(filters))
                 self._mark("suback", f"{len(filters)} filters")
-            self._first_pending = True
-            self.connected.set()
-            metrics.CONNECTED.labels(self.service).set(1)
-            # Not awaited: at QoS 1 a cluster node electing its JetStream leaders may take
-            # seconds to acknowledge, and the messages already flowing must not wait for it.
-            self.publish_soon(
-                STATUS, self._status("online"), service=self.identity, instance=self.instance
-            )
-            if self._gave_up_on_attempts():
-                self._spawn(self._say_online_again(client))
-            event(
-                log,
-                logging.INFO,
-                "mqtt_connected",
-                host=host,
-                port=port,
-                client_id=self.client_id,
-                instance=self.instance,
-                subscriptions=[f for f, _ in filters],
-            )
-            for hook in self._hooks:
-                self._spawn(hook())
-            try:
-                async with asyncio.TaskGroup() as tg:
-                    tg.create_task(self._drain_data(inbox), name=f"{self.service}.data")
+            await self._serve(client, inbox)
+
+    async def _promoted(self, standby: _Standby) -> None:
+        """The standby as the session: already subscribed, so nothing waits for the broker."""
+        self._at = self._addresses.index(standby.address)
+        self.client_id = standby.client_id
+        replayed = standby.inbox.promote()
+        self._dedupe_until = time.monotonic() + _STANDBY_KEEP_S
+        self._mark("promoted", f"{standby.address[0]}:{standby.address[1]}")
+        event(log, logging.WARNING, "mqtt_standby_promoted", replayed=replayed)
+        async with standby.stack:
+            await self._serve(standby.client, standby.inbox, promoted=True)
+
+    def _take_standby(self) -> _Standby | None:
+        """The standby, for `_run` to promote, when there is a live one."""
+        standby = self._standby
+        if standby is None or not standby.alive():
+            return None
+        self._standby = None
+        standby.promoted = True
+        standby.done.set()  # its task sets up the next one
+        return standby
+
+    async def _serve(self, client: aiomqtt.Client, inbox: Inbox, promoted: bool = False) -> None:
+        """Dispatch a connected, subscribed session's messages until it is lost."""
+        host, port = self.broker
+        self._client = client
+        self.inbox = inbox
+        if self.sessions:
+            metrics.RECONNECTS.labels(self.service).inc()
+        self.sessions += 1
+        self._first_pending = True
+        self.connected.set()
+        metrics.CONNECTED.labels(self.service).set(1)
+        # Not awaited: at QoS 1 a cluster node electing its JetStream leaders may take
+        # seconds to acknowledge, and the messages already flowing must not wait for it.
+        self.publish_soon(
+            STATUS, self._status("online"), service=self.identity, instance=self.instance
+        )
+        if promoted or self._gave_up_on_attempts():
+            # A lost session's node, if alive, fires its will (`offline`) when it notices.
+            self._spawn(self._say_online_again(client))
+        event(
+            log,
+            logging.INFO,
+            "mqtt_connected",
+            host=host,
+            port=port,
+            client_id=self.client_id,
+            instance=self.instance,
+            subscriptions=[f for f, _ in self._filters()],
+        )
+        standby = self._standby
+        if standby is not None and standby.address == (host, port):
+            standby.done.set()  # retired: a standby on the main session's node guards nothing
+        for hook in self._hooks:
+            self._spawn(hook())
+        try:
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(self._drain_data(inbox), name=f"{self.service}.data")
+                _raise_if_cancelling()
+                # aiomqtt's iterator serves the inbox's safety and control lanes and
+                # raises when the session drops, which ends the data task too.
+                async for message in client.messages:
+                    topic = str(message.topic)
+                    if not (self._standby_on and self._handled_before(topic, message)):
+                        await self._dispatch(topic, message)
                     _raise_if_cancelling()
-                    # aiomqtt's iterator serves the inbox's safety and control lanes and
-                    # raises when the session drops, which ends the data task too.
-                    async for message in client.messages:
-                        await self._dispatch(str(message.topic), message)
-                        _raise_if_cancelling()
-            except* aiomqtt.MqttError as group:
-                raise group.exceptions[0] from None
-            except* asyncio.CancelledError:
-                # Graceful stop: say offline ourselves (the will fires only on a lost link).
-                await asyncio.shield(self._say_offline(client))
-                raise asyncio.CancelledError from None
+        except* aiomqtt.MqttError as group:
+            raise group.exceptions[0] from None
+        except* asyncio.CancelledError:
+            # Graceful stop: say offline ourselves (the will fires only on a lost link).
+            await asyncio.shield(self._say_offline(client))
+            raise asyncio.CancelledError from None
+
+    def _handled_before(self, topic: str, message: aiomqtt.Message) -> bool:
+        """Whether this safety or control message was dispatched already: just after a
+        promotion, the standby's copy of one that the lost session handled. Else it is
+        remembered as handled."""
+        key = hash((topic, message.payload))
+        if time.monotonic() < self._dedupe_until and key in self._handled:
+            self._dropped_on_receipt(topic, "duplicate")
+            return True
+        self._handled.append(key)
+        return False
+
+    def _filters(self) -> list[tuple[str, int]]:
+        return list(dict.fromkeys((x.filter, self._sub_qos(x.spec)) for x in self._subs))
+
+    async def _run_standby(self) -> None:
+        """The hot standby (`standby`): a session on another broker than the main one's,
+        subscribed to the same filters, without a will, its inbox holding (`Inbox.promote`).
+        Set up once the main session is, again after every promotion or loss, with backoff."""
+        attempt = 0
+        while True:
+            await self.connected.wait()
+            host, port = self._standby_address(attempt)
+            inbox = self._new_inbox(standby=True)
+            client_id = unique_client_id(self.service)
+            client = self._new_client(host, port, client_id, None, inbox)
+            stack = contextlib.AsyncExitStack()
+            standby: _Standby | None = None
+            lost = True
+            self._mark("standby_connect", f"{host}:{port}")
+            entering = asyncio.ensure_future(stack.enter_async_context(_entered(client)))
+            try:
+                try:
+                    await asyncio.shield(entering)
+                except asyncio.CancelledError:
+                    # Stopped mid-attempt (it often is: a standby retries on dead nodes):
+                    # paho's connect thread would register its socket after `_entered`
+                    # closed it. Let the attempt end first, briefly.
+                    await asyncio.wait({entering}, timeout=1.5)
+                    if entering.done() and not entering.cancelled():
+                        entering.exception()
+                    raise
+                filters = self._filters()
+                if filters:
+                    _check_granted(filters, await client.subscribe(filters))
+                standby = self._standby = _Standby(client, inbox, (host, port), client_id, stack)
+                self._mark("standby_ready", f"{host}:{port}")
+                for f, qos in set(self._filters()) - set(filters):  # registered meanwhile
+                    self._spawn(self._subscribe_late(client, f, qos))
+                if self.broker == (host, port):
+                    standby.done.set()  # the main session moved here meanwhile
+                done = asyncio.ensure_future(standby.done.wait())
+                try:
+                    waits: set[asyncio.Future[Any]] = {done, client._disconnected}
+                    await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+                finally:
+                    done.cancel()
+                lost = not standby.promoted and not standby.alive()
+                if lost:
+                    self._mark("standby_lost", "disconnected")
+            except aiomqtt.MqttError as exc:
+                self._mark("standby_lost", str(exc))
+                rc = getattr(exc, "rc", None)
+                if (rc if isinstance(rc, int) else getattr(rc, "value", None)) in _REFUSED:
+                    event(log, logging.ERROR, "mqtt_standby_refused", error=str(exc))
+                    return  # the main session will say why, if it is refused too
+            finally:
+                if self._standby is standby:
+                    self._standby = None
+                if standby is None or not standby.promoted:
+                    with contextlib.suppress(Exception):
+                        await stack.aclose()
+            if not lost:
+                attempt = 0  # promoted or retired: the next one at once
+                continue
+            attempt += 1
+            s = self.settings
+            await asyncio.sleep(
+                random.uniform(0, min(s.backoff_cap_s, s.backoff_base_s * 1.5**attempt))
+            )
+
+    def _standby_address(self, attempt: int) -> tuple[str, int]:
+        """Not the main session's broker; from two after it on (the data session starts on
+        the next one), the data session's last, so that one node lost takes one session."""
+        n = len(self._addresses)
+        others = [self._addresses[(self._at + 2 + k) % n] for k in range(n)]
+        others = [a for a in dict.fromkeys(others) if a != self.broker]
+        others.sort(key=lambda a: a == self.data_broker)
+        return others[attempt % len(others)]
 
     async def _run_data(self) -> None:
         """The data publish session (`data_session`): QoS 0, not retained messages only, no

@@ -65,6 +65,14 @@ class BusSettings(BaseSettings):
         "session of their own, so they never wait behind a retained or QoS 1 publish that the "
         "broker stores first (NATS: a JetStream write, seconds while leaders are re-elected)",
     )
+    standby: bool | None = Field(
+        None,
+        description="keep a second session, subscribed like the main one but without a will, "
+        "on another broker of the cluster, and promote it at once when the main session is "
+        "lost (a NATS node that led the session stream: no new session for 4–9 s); while the "
+        "main one is up its copies are discarded on receipt (docs/scaling.md); unset: on when "
+        "`brokers` lists more than one",
+    )
     backoff_base_s: Annotated[float, Field(gt=0, le=60)] = Field(
         0.5, description="reconnect backoff: uniform(0, min(cap, base·1.5ⁿ))"
     )
@@ -91,6 +99,11 @@ class BusSettings(BaseSettings):
         if not self.brokers:
             return [(self.host, self.port)]
         return [(h, int(p)) for h, _, p in (b.rpartition(":") for b in self.brokers)]
+
+    def standby_on(self) -> bool:
+        """Whether the bus keeps a standby session (`standby`; never with one broker)."""
+        several = len(self.addresses()) > 1
+        return several if self.standby is None else self.standby and several
 
     max_age_ms: Annotated[float, Field(gt=0, le=60_000)] = Field(
         100.0,

@@ -106,3 +106,43 @@ async def test_get_waits_until_something_arrives() -> None:
 def test_bounds_must_be_positive() -> None:
     with pytest.raises(ValueError):
         make(control_max=0)
+
+
+def make_standby(keep_s: float = 2.0) -> tuple[Inbox, list[tuple[str, str]]]:
+    drops: list[tuple[str, str]] = []
+    inbox = Inbox(
+        route,
+        control_max=4,
+        data_topics_max=8,
+        stream_max=8,
+        on_drop=lambda t, r: drops.append((t, r)),
+        standby=True,
+        keep_s=keep_s,
+    )
+    return inbox, drops
+
+
+async def test_a_standby_discards_data_and_keeps_its_last_safety_and_control() -> None:
+    inbox, drops = make_standby()
+    inbox.put_nowait(msg("g/g1/sample"))
+    inbox.put_nowait(msg("p/probe"))
+    for i in range(6):  # bounded: the oldest two go
+        inbox.put_nowait(msg("a/arm1/estop", str(i).encode()))
+    assert inbox.standby and inbox.empty()  # nothing is served while it holds
+    assert drops == [("g/g1/sample", "standby_copy"), ("p/probe", "standby_copy")]
+    assert inbox.promote() == 4
+    assert not inbox.standby
+    got = [await asyncio.wait_for(inbox.get(), 1) for _ in range(4)]
+    assert [m.payload for m in got] == [b"2", b"3", b"4", b"5"]
+    inbox.put_nowait(msg("g/g1/sample", b"now"))  # promoted: an inbox like any other
+    assert (await asyncio.wait_for(inbox.get_data(), 1)).payload == b"now"
+
+
+async def test_a_standby_replays_only_what_it_received_in_the_last_keep_s() -> None:
+    inbox, _ = make_standby(keep_s=0.2)
+    inbox.put_nowait(msg("s/status", b"old"))
+    await asyncio.sleep(0.3)
+    inbox.put_nowait(msg("a/arm1/estop", b"new"))
+    assert inbox.promote() == 1
+    assert (await asyncio.wait_for(inbox.get(), 1)).payload == b"new"
+    assert inbox.empty()
