@@ -114,6 +114,10 @@ class NatsCluster:
             "connect_timeout_s": 1.0,
             "subscribe_qos_max": 0,
             "data_session": True,
+            # A second session, subscribed, on another node: promoted at once when the main
+            # one's node is lost, even while no node accepts a new session (the default with
+            # several brokers; said here because the cluster's failover rests on it).
+            "standby": True,
         }
         return BusSettings(**{**fields, **overrides})  # type: ignore[arg-type]
 
@@ -152,6 +156,25 @@ class NatsCluster:
                 if time.monotonic() > end:
                     raise TimeoutError(f"NATS node {n.name}: no MQTT session: {self.log_tail(n)}")
                 time.sleep(0.2)
+
+    def leaders(self, via: int) -> dict[str, str]:
+        """Which node leads what, as node `via` sees it (its monitoring port, /jsz): "meta"
+        (the JetStream meta group) and each MQTT stream by its name less `$MQTT_` ("sess":
+        the sessions, which every new MQTT session and subscription waits for)."""
+        import json
+        import urllib.request
+
+        url = f"http://127.0.0.1:{self.nodes[via].monitor}/jsz?streams=true"
+        with urllib.request.urlopen(url, timeout=5) as r:
+            j = json.load(r)
+        out = {"meta": j.get("meta_cluster", {}).get("leader", "?")}
+        for acc in j.get("account_details", []):
+            for st in acc.get("stream_detail", []):
+                out[st["name"].removeprefix("$MQTT_")] = st.get("cluster", {}).get("leader", "?")
+        return out
+
+    def index(self, name: str) -> int:
+        return next(i for i, n in enumerate(self.nodes) if n.name == name)
 
     def kill(self, i: int) -> None:
         n = self.nodes[i]

@@ -125,3 +125,90 @@ async def test_a_node_killed_under_a_stream_loses_no_safety_state(
     assert got == {"TwinMode": mode, "EStop": stop}
     cluster.restart(victim)
     cluster.wait_ready(60)
+
+
+async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
+    cluster: NatsCluster, site: str
+) -> None:
+    """The worst node to lose: the one that leads `$MQTT_sess`. Until the survivors elect a
+    new leader (4–9 s) no node accepts a new MQTT session or subscription; the subscriber's
+    standby, subscribed before, takes over at once. E-stops published just before, at and
+    just after the kill are each handled exactly once."""
+    sess = cluster.leaders(0)["sess"]
+    victim = cluster.index(sess)
+    ring = [victim, (victim + 1) % 3, (victim + 2) % 3]
+    # The glove stream and the e-stops come from the survivors (main and data sessions),
+    # the subscriber's main session is on the victim, its standby on a survivor.
+    pub = bus(cluster, site, "glove_ingest", order=[ring[1], ring[2], ring[0]])
+    ops = bus(cluster, site, "arm_commander", order=[ring[2], ring[1], ring[0]])
+    sub = bus(cluster, site, "twin_state", order=ring)
+    arrivals: list[tuple[float, int]] = []  # (monotonic s, t_sense_ns)
+    stops: list[str] = []
+
+    async def on_sample(msg: GloveSample, params: Mapping[str, str]) -> None:
+        arrivals.append((time.monotonic(), msg.t_sense_ns))
+
+    async def on_stop(msg: EStop, params: Mapping[str, str]) -> None:
+        stops.append(msg.reason)
+
+    def stop(reason: str) -> EStop:
+        return EStop(arm="arm1", engaged=True, by="operator", reason=reason, t_ns=now_ns())
+
+    sub.subscribe(GLOVE_SAMPLE, on_sample, observe=True)
+    sub.subscribe(ARM_ESTOP, on_stop, arm="arm1")
+
+    async def stream() -> None:
+        seq = 0
+        t0 = time.monotonic()
+        while True:
+            for g in range(10):
+                s = GloveSample(
+                    glove=f"g{g}", seq=seq, t_sense_ns=now_ns(), hand=HAND, source="synthetic"
+                )
+                await pub.publish(GLOVE_SAMPLE, s, glove=f"g{g}")
+            seq += 1
+            await asyncio.sleep(max(0.0, t0 + seq * 0.02 - time.monotonic()))
+
+    async with pub, ops, sub:
+        for b in (pub, ops, sub):
+            await b.wait_connected(30)
+        async with asyncio.timeout(30):
+            while sub._standby is None or pub.data_broker is None:
+                await asyncio.sleep(0.05)
+        assert sub.broker[1] == cluster.nodes[victim].mqtt
+        assert sub._standby.address[1] != cluster.nodes[victim].mqtt
+        feeder = asyncio.create_task(stream())
+        try:
+            async with asyncio.timeout(30):
+                while len(arrivals) < 100:
+                    await asyncio.sleep(0.05)
+            assert await ops.publish(ARM_ESTOP, stop("before"), arm="arm1")
+            async with asyncio.timeout(10):
+                while stops != ["before"]:
+                    await asyncio.sleep(0.02)
+            await asyncio.sleep(0.3)  # the standby has its copy too
+            assert cluster.leaders(ring[1])["sess"] == sess  # still the leader
+            ops.publish_soon(ARM_ESTOP, stop("at the kill"), arm="arm1")
+            await asyncio.sleep(0)  # handed to the socket, then the node dies
+            kill_ns, t_kill = now_ns(), time.monotonic()
+            cluster.kill(victim)
+            await asyncio.sleep(0.05)
+            ops.publish_soon(ARM_ESTOP, stop("after the kill"), arm="arm1")
+            async with asyncio.timeout(30):
+                while not any(t_sense > kill_ns for _, t_sense in arrivals):
+                    await asyncio.sleep(0.01)
+            resumed_s = next(t for t, t_sense in arrivals if t_sense > kill_ns) - t_kill
+            print(f"stream resumed {resumed_s:.2f} s after the kill of the $MQTT_sess leader")
+            # Far less than the election (≥ 4 s), with room for a loaded shared machine.
+            assert resumed_s < 2.0
+            assert "promoted" in [w for t, w, _ in sub.timeline if t >= t_kill]
+            assert sub.broker[1] != cluster.nodes[victim].mqtt
+            async with asyncio.timeout(10):
+                while len(stops) < 3:
+                    await asyncio.sleep(0.02)
+            await asyncio.sleep(2.5)  # past the replay window: no copy comes late
+            assert stops == ["before", "at the kill", "after the kill"]
+        finally:
+            feeder.cancel()
+    cluster.restart(victim)
+    cluster.wait_ready(60)
