@@ -3,15 +3,20 @@ catalogue's permissions) losing one node under a 10-glove × 50 Hz stream: when 
 session is back (timeline: kill → session lost → connect attempts → CONNACK → SUBACK → first
 message), how many samples were lost, and whether the retained mode and e-stop are intact.
 
-    .venv/bin/python benchmarks/cluster_failover.py --trials 10
+    .venv/bin/python benchmarks/cluster_failover.py --trials 12
 
-Four clients with the real services' subscriptions, all first on the node that is killed
-(glove_ingest: the session it publishes the stream on, `data_session`; its main session is
-on a survivor): glove_ingest, predictor (samples, estimates: QoS 0), twin_state (samples,
-predictions, arm states; mode, e-stops, replies, the commander's status: QoS 1 in the
-catalogue) and the arm commander's safety session (mode, e-stop; resumed = the retained e-stop
-arrives again). Which JetStream groups the killed node led is read just before the kill.
-`--fault stop` freezes the node (SIGSTOP: a hung host, no TCP reset) instead of killing it.
+Four clients with the real services' subscriptions and settings (a standby session each,
+`--standby off` for none), all first on the node that is killed (glove_ingest: the session
+it publishes the stream on, `data_session`; its main session is on a survivor):
+glove_ingest, predictor (samples, estimates: QoS 0), twin_state (samples, predictions, arm
+states; mode, e-stops, replies, the commander's status: QoS 1 in the catalogue) and the arm
+commander's safety session (mode, e-stop). Resumed: for glove_ingest and the two readers of
+the stream, the first sample sensed after the kill that they publish / receive; for the arm
+commander, its standby's promotion (subscribed already, it receives from then on) or else its
+retained e-stop again. An e-stop is published from a survivor just before the kill: how often
+each reader of e-stops handled it (once is right). Which JetStream groups the killed node led
+is read just before the kill. `--fault stop` freezes the node (SIGSTOP: a hung host, no TCP
+reset) instead of killing it.
 """
 
 from __future__ import annotations
@@ -25,7 +30,6 @@ import signal
 import sys
 import tempfile
 import time
-import urllib.request
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,17 +65,7 @@ class Watched:
     bus: Bus
     first_after: float | None = None  # first stream / retained message after the kill
     seqs: dict[str, list[int]] = field(default_factory=dict)
-
-
-def leaders(c: NatsCluster, alive: int) -> dict[str, str]:
-    url = f"http://127.0.0.1:{c.nodes[alive].monitor}/jsz?streams=true"
-    with urllib.request.urlopen(url, timeout=5) as r:
-        j = json.load(r)
-    out = {"meta": j.get("meta_cluster", {}).get("leader", "?")}
-    for acc in j.get("account_details", []):
-        for s in acc.get("stream_detail", []):
-            out[s["name"].removeprefix("$MQTT_")] = s.get("cluster", {}).get("leader", "?")
-    return out
+    stops: list[str] = field(default_factory=list)  # reasons of the e-stops it handled
 
 
 def client_settings(args: argparse.Namespace) -> dict[str, object]:
@@ -80,6 +74,7 @@ def client_settings(args: argparse.Namespace) -> dict[str, object]:
         "keepalive_s": args.keepalive,
         "tcp_user_timeout_s": args.tcp_user_timeout,
         "subscribe_qos_max": args.subscribe_qos_max,
+        "standby": {"on": True, "off": False}[args.standby],
     }
     return {k: v for k, v in given.items() if v is not None}
 
@@ -137,23 +132,38 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
     async def on_safety(m: Message, _p: Mapping[str, str]) -> None:
         retained[type(m).__name__] = m
         w = watched["arm_safety"]
-        if w.first_after is None and time.monotonic() > t_kill and isinstance(m, EStop):
-            w.first_after = time.monotonic() - t_kill
+        if isinstance(m, EStop):
+            w.stops.append(m.reason)
+            if w.first_after is None and time.monotonic() > t_kill:
+                w.first_after = time.monotonic() - t_kill
+
+    async def on_twin_stop(m: EStop, _p: Mapping[str, str]) -> None:
+        watched["twin_state"].stops.append(m.reason)
 
     kill_ns = [2**63]
     pred, twin, safe = watched["predictor"], watched["twin_state"], watched["arm_safety"]
     pred.bus.subscribe(GLOVE_SAMPLE, on_sample(pred), observe=True)
     pred.bus.subscribe(PROBE_ESTIMATE, ignore, link="edge")
     twin.bus.subscribe(GLOVE_SAMPLE, on_sample(twin), observe=True)
-    for spec in (GLOVE_PREDICTED, ARM_STATE, TWIN_MODE, ARM_REPLY, ARM_ESTOP):
+    for spec in (GLOVE_PREDICTED, ARM_STATE, TWIN_MODE, ARM_REPLY):
         twin.bus.subscribe(spec, ignore)  # type: ignore[arg-type]
+    twin.bus.subscribe(ARM_ESTOP, on_twin_stop)
     twin.bus.subscribe(STATUS, ignore, service="arm_commander")  # type: ignore[arg-type]
     safe.bus.subscribe(TWIN_MODE, on_safety)  # type: ignore[arg-type]
     safe.bus.subscribe(ARM_ESTOP, on_safety, arm="arm1")  # type: ignore[arg-type]
-    tasks = [asyncio.create_task(hold(w.bus)) for w in watched.values()]
+    # The e-stop at the kill comes from a survivor (twin_state's user may publish it).
+    ops = make_bus(c, "twin_state", [(v + 1) % 3, (v + 2) % 3, v], args)
+    tasks = [asyncio.create_task(hold(b)) for b in (*(w.bus for w in watched.values()), ops)]
     pub = watched["glove_ingest"].bus
     sent = [0, 0]  # handed on, refused (no session)
-    await asyncio.gather(*(w.bus.wait_connected(60) for w in watched.values()))
+    await asyncio.gather(*(w.bus.wait_connected(60) for w in (*watched.values(),)))
+    await ops.wait_connected(60)
+    standby = args.standby == "on"
+    end = time.monotonic() + 30
+    while standby and time.monotonic() < end:
+        if all(w.bus._standby is not None for w in watched.values()):
+            break
+        await asyncio.sleep(0.05)
 
     async def stream() -> None:
         seq = 0
@@ -168,7 +178,7 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
 
     feeder = asyncio.create_task(stream())
     await asyncio.sleep(2.0)
-    led = leaders(c, (v + 1) % 3)
+    led = c.leaders((v + 1) % 3)
     victim_name = c.nodes[v].name
     on_victim = [n for n, w in watched.items() if w.bus.broker[1] == c.nodes[v].mqtt]
     data = pub.data_broker  # where the stream is published (the main session if none)
@@ -176,6 +186,9 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
         on_victim.append("glove_ingest")
     sent_before = sent[:]
     counts_before = {n: sum(len(x) for x in w.seqs.values()) for n, w in watched.items()}
+    at_kill = EStop(arm="arm1", engaged=True, by="operator", reason=f"kill {v}", t_ns=now_ns())
+    acked = asyncio.create_task(ops.publish(ARM_ESTOP, at_kill, arm="arm1"))
+    await asyncio.sleep(0)  # handed to the socket; then the node dies
     kill_ns[0] = now_ns()
     t_kill = time.monotonic()
     if args.fault == "kill":
@@ -185,10 +198,15 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
         assert proc is not None
         proc.send_signal(signal.SIGSTOP)
     end = t_kill + 60
-    ingest_back = "data_connack" if data is not None else "connack"
     while time.monotonic() < end:
-        if after(pub, t_kill, ingest_back) is not None:
-            watched["glove_ingest"].first_after = after(pub, t_kill, ingest_back)
+        # The stream is back when a reader gets a sample sensed after the kill (through the
+        # data session, or the main session while the data session reconnects).
+        got = [w.first_after for w in (pred, twin) if w.first_after is not None]
+        if got:
+            watched["glove_ingest"].first_after = min(got)
+        promoted = after(safe.bus, t_kill, "promoted")
+        if promoted is not None:
+            safe.first_after = min(promoted, safe.first_after or promoted)
         if all(watched[n].first_after is not None for n in on_victim):
             break
         await asyncio.sleep(0.02)
@@ -205,6 +223,11 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
         "published": published,
         "refused": refused,
         "received": received,
+        # Repeated (glove, seq) pairs the predictor's subscriber handled: nothing twice.
+        "duplicates": sum(len(x) - len(set(x)) for x in pred.seqs.values()),
+        "estop_at_kill": {
+            n: watched[n].stops.count(at_kill.reason) for n in ("twin_state", "arm_safety")
+        },
     }
     for n, w in watched.items():
         pre = "data_" if n == "glove_ingest" and data is not None else ""
@@ -212,6 +235,7 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
             "lost": after(w.bus, t_kill, pre + "lost"),
             "attempts": attempts(w.bus, t_kill, pre + "connect"),
             "connack": after(w.bus, t_kill, pre + "connack"),
+            "promoted": after(w.bus, t_kill, "promoted"),
             "suback": after(w.bus, t_kill, "suback"),
             "first": w.first_after,
             "timeline": [
@@ -220,6 +244,7 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
                 if t >= t_kill - 0.1
             ],
         }
+    at_kill_stored = await acked  # acknowledged (stored): then it is the retained e-stop
     for task in tasks:
         task.cancel()
     await asyncio.gather(*tasks, return_exceptions=True)
@@ -242,7 +267,9 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
         end = time.monotonic() + 20
         while len(got) < 2 and time.monotonic() < end:  # noqa: ASYNC110
             await asyncio.sleep(0.05)
-    row["intact"] = got == {"TwinMode": mode, "EStop": stop}
+    row["intact"] = got.get("TwinMode") == mode and got.get("EStop") in (
+        (at_kill,) if at_kill_stored else (stop, at_kill)
+    )
     if not row["intact"]:
         print(f"retained after the kill: {got}", flush=True)
     c.restart(v)
@@ -264,6 +291,12 @@ async def main() -> None:
     ap.add_argument("--tcp-user-timeout", type=float, help="GREENTWIN_MQTT_TCP_USER_TIMEOUT_S")
     ap.add_argument("--subscribe-qos-max", type=int, help="GREENTWIN_MQTT_SUBSCRIBE_QOS_MAX")
     ap.add_argument("--fault", choices=("kill", "stop"), default="kill")
+    ap.add_argument(
+        "--standby",
+        choices=("on", "off"),
+        default="on",
+        help="GREENTWIN_MQTT_STANDBY (on: the services' default on the cluster)",
+    )
     ap.add_argument("--mqtt-extra", default="", help="extra lines for the nodes' mqtt block")
     ap.add_argument("--keep-logs", type=Path, default=None, help="copy the nodes' logs here")
     args = ap.parse_args()
@@ -292,36 +325,46 @@ async def main() -> None:
                     if log.exists():
                         (args.keep_logs / log.name).write_bytes(log.read_bytes())
     print(
-        "\nseconds after the kill: CONNACK / SUBACK / first message (the arm commander's: its "
-        "retained e-stop again); ‘—’: its session was on a survivor and never dropped\n"
+        "\nseconds after the kill: CONNACK (P: its standby promoted) / SUBACK / resumed; "
+        "‘—’: its session was on a survivor and never dropped\n"
     )
     print("| trial | killed node led | glove_ingest | predictor | twin_state | arm safety | "
-          "published | lost | mode + e-stop intact |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
-    resumed = []
+          "published | lost | twice | e-stop at the kill handled (twin, arm) | "
+          "mode + e-stop intact |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    resumed: dict[bool, list[float]] = {True: [], False: []}  # by: the victim led $MQTT_sess
     for i, r in enumerate(rows, 1):
         cells = []
         for n in CLIENTS:
             x = r[n]
-            cells.append(f"{fmt(x['connack'])} / {fmt(x['suback'])} / {fmt(x['first'])}"
+            back = f"P {fmt(x['promoted'])}" if x["promoted"] is not None else fmt(x["connack"])
+            cells.append(f"{back} / {fmt(x['suback'])} / {fmt(x['first'])}"
                          + (f" ({x['attempts']} tries)" if x["attempts"] > 1 else ""))  # fmt: skip
         # A session that never dropped resumed at once; one that dropped and never came back
         # within the minute counts as never.
         firsts = [
-            0.0 if r[n]["lost"] is None else r[n]["first"] if r[n]["first"] is not None
-            else float("inf") for n in CLIENTS
+            0.0 if r[n]["lost"] is None and n != "glove_ingest" else r[n]["first"]
+            if r[n]["first"] is not None else float("inf") for n in CLIENTS
         ]  # fmt: skip
-        resumed.append(max(firsts))
+        resumed["sess" in r["led"]].append(max(firsts))
         lost = max(0, r["published"] - r["received"])
+        twice = r["duplicates"]
+        e = r["estop_at_kill"]
         print(f"| {i} | {', '.join(r['led']) or '—'} | {' | '.join(cells)} | "
-              f"{r['published']} (+{r['refused']} refused) | {lost} | "
+              f"{r['published']} (+{r['refused']} refused) | {lost} | {twice} | "
+              f"{e['twin_state']}, {e['arm_safety']} | "
               f"{'yes' if r['intact'] else 'NO'} |")  # fmt: skip
-    res = np.array(resumed)
-    p50, p90 = np.percentile(res, 50), np.percentile(res, 90)
     intact = sum(r["intact"] for r in rows)
-    print(f"\nall four resumed: p50 {p50:.2f} s, p90 {p90:.2f} s, max {res.max():.2f} s "
-          f"(goal ≤ 5 s); intact {intact}/{len(rows)}; "
+    every = np.array(resumed[True] + resumed[False])
+    print(f"\nall four resumed: p50 {np.percentile(every, 50):.2f} s, "
+          f"p90 {np.percentile(every, 90):.2f} s, max {every.max():.2f} s (goal ≤ 5 s); "
+          f"intact {intact}/{len(rows)}; "
           f"load average at the end {os.getloadavg()[0]:.1f}")  # fmt: skip
+    for led, what in ((True, "led $MQTT_sess"), (False, "did not lead $MQTT_sess")):
+        if resumed[led]:
+            x = np.array(resumed[led])
+            print(f"  the killed node {what} ({len(x)} trials): "
+                  f"{x.min():.2f}–{x.max():.2f} s, p50 {np.percentile(x, 50):.2f} s")  # fmt: skip
 
 
 if __name__ == "__main__":
