@@ -65,7 +65,7 @@ class Watched:
     bus: Bus
     first_after: float | None = None  # first stream / retained message after the kill
     seqs: dict[str, list[int]] = field(default_factory=dict)
-    stops: list[str] = field(default_factory=list)  # reasons of the e-stops it handled
+    stops: list[tuple[float, str]] = field(default_factory=list)  # (when, reason) handled
 
 
 def client_settings(args: argparse.Namespace) -> dict[str, object]:
@@ -133,12 +133,12 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
         retained[type(m).__name__] = m
         w = watched["arm_safety"]
         if isinstance(m, EStop):
-            w.stops.append(m.reason)
+            w.stops.append((time.monotonic(), m.reason))
             if w.first_after is None and time.monotonic() > t_kill:
                 w.first_after = time.monotonic() - t_kill
 
     async def on_twin_stop(m: EStop, _p: Mapping[str, str]) -> None:
-        watched["twin_state"].stops.append(m.reason)
+        watched["twin_state"].stops.append((time.monotonic(), m.reason))
 
     kill_ns = [2**63]
     pred, twin, safe = watched["predictor"], watched["twin_state"], watched["arm_safety"]
@@ -210,6 +210,14 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
         if all(watched[n].first_after is not None for n in on_victim):
             break
         await asyncio.sleep(0.02)
+    # The e-stop of the kill: a retained publish waits in nats-server for the retained
+    # stream's leader (4 s at most) before it is delivered at all.
+    end = time.monotonic() + 10
+    readers = (watched["twin_state"], safe)
+    while time.monotonic() < end and not all(  # noqa: ASYNC110
+        any(r == at_kill.reason for _, r in w.stops) for w in readers
+    ):
+        await asyncio.sleep(0.05)
     await asyncio.sleep(2.0)
     feeder.cancel()
     await asyncio.sleep(0.5)
@@ -226,7 +234,8 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
         # Repeated (glove, seq) pairs the predictor's subscriber handled: nothing twice.
         "duplicates": sum(len(x) - len(set(x)) for x in pred.seqs.values()),
         "estop_at_kill": {
-            n: watched[n].stops.count(at_kill.reason) for n in ("twin_state", "arm_safety")
+            n: [round(t - t_kill, 2) for t, r in watched[n].stops if r == at_kill.reason]
+            for n in ("twin_state", "arm_safety")
         },
     }
     for n, w in watched.items():
@@ -282,6 +291,11 @@ def fmt(x: float | None) -> str:
     return "—" if x is None else f"{x:.2f}"
 
 
+def handled(at: list[float]) -> str:
+    """How often, and when (s after the kill), an e-stop was handled."""
+    return f"{len(at)}×" + (f" at {', '.join(f'{t:.2f}' for t in at)}" if at else "")
+
+
 async def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=10)
@@ -329,7 +343,7 @@ async def main() -> None:
         "‘—’: its session was on a survivor and never dropped\n"
     )
     print("| trial | killed node led | glove_ingest | predictor | twin_state | arm safety | "
-          "published | lost | twice | e-stop at the kill handled (twin, arm) | "
+          "published | lost | twice | e-stop at the kill handled: twin; arm (s after the kill) | "
           "mode + e-stop intact |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     resumed: dict[bool, list[float]] = {True: [], False: []}  # by: the victim led $MQTT_sess
@@ -352,7 +366,7 @@ async def main() -> None:
         e = r["estop_at_kill"]
         print(f"| {i} | {', '.join(r['led']) or '—'} | {' | '.join(cells)} | "
               f"{r['published']} (+{r['refused']} refused) | {lost} | {twice} | "
-              f"{e['twin_state']}, {e['arm_safety']} | "
+              f"{handled(e['twin_state'])}; {handled(e['arm_safety'])} | "
               f"{'yes' if r['intact'] else 'NO'} |")  # fmt: skip
     intact = sum(r["intact"] for r in rows)
     every = np.array(resumed[True] + resumed[False])

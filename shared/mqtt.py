@@ -65,9 +65,7 @@ _REFUSED = {4, 5, 134, 135, 138, 140}
 _NODELAY = (socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 # Where a topic matches several subscriptions, the most urgent lane takes it.
 _LANE_ORDER: dict[Lane, int] = {"safety": 0, "control": 1, "stream": 2, "data": 3}
-# A standby keeps its safety and control messages this long; as long after a promotion the
-# copies of what the lost session handled are dropped. Reasons of a drop that are not events.
-_STANDBY_KEEP_S = 2.0
+# Reasons of a drop that are not events.
 _QUIET_DROPS = frozenset({"superseded", "standby_copy", "duplicate"})
 
 
@@ -238,8 +236,12 @@ class Bus:
         self._standby_on = settings.standby_on()
         # Hashes of the safety and control messages dispatched last, and until when those
         # are dropped when they come again (the promoted standby's copies).
-        self._handled: deque[int] = deque(maxlen=256)
+        self._handled: deque[int] = deque(maxlen=settings.inbox_control_max)
         self._dedupe_until = 0.0
+        # A standby keeps its safety and control messages this long, and as long after a
+        # promotion the copies of what the lost session handled are dropped: longer than a
+        # hung node takes to be noticed (keepalive), at least 2 s (a killed one: at once).
+        self._keep_s = max(2.0, 2.0 * settings.keepalive_s + 1.0)
         self._drops: dict[tuple[str, str], Any] = {}
 
     @property
@@ -498,7 +500,7 @@ class Bus:
             stream_max=s.inbox_stream_max,
             on_drop=self._dropped_on_receipt,
             standby=standby,
-            keep_s=_STANDBY_KEEP_S,
+            keep_s=self._keep_s,
         )
 
     def _route(self, topic: str) -> Lane | None:
@@ -618,7 +620,7 @@ class Bus:
         self._at = self._addresses.index(standby.address)
         self.client_id = standby.client_id
         replayed = standby.inbox.promote()
-        self._dedupe_until = time.monotonic() + _STANDBY_KEEP_S
+        self._dedupe_until = time.monotonic() + self._keep_s
         self._mark("promoted", f"{standby.address[0]}:{standby.address[1]}")
         event(log, logging.WARNING, "mqtt_standby_promoted", replayed=replayed)
         async with standby.stack:

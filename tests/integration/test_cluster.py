@@ -206,7 +206,7 @@ async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
             async with asyncio.timeout(10):
                 while len(stops) < 3:
                     await asyncio.sleep(0.02)
-            await asyncio.sleep(2.5)  # past the replay window: no copy comes late
+            await asyncio.sleep(2.5)  # no copy comes late
             assert stops == ["before", "at the kill", "after the kill"]
         finally:
             feeder.cancel()
