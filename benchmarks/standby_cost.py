@@ -5,9 +5,10 @@ standby's copy is read, parsed by paho and aiomqtt and discarded at the inbox's 
 
 One Mosquitto, a glove_ingest-like publisher in a process of its own (this script with
 `--publish`: 50 Hz per glove), and in this process a Bus subscribed to the samples like the
-predictor (in order, a trivial handler), by turns with one session (`standby` off) and with a standby (the same
-broker under a second address). Per round: this process's CPU per handled sample with and
-without, and the difference per discarded copy; then the inbox's own share, timed alone.
+predictor (in order, a trivial handler), by turns with one session (`standby` off) and with
+a standby (the same broker under a second address). Per round: this process's CPU per
+handled sample with and without, and the difference per discarded copy; then the inbox's
+own share, timed alone.
 """
 
 from __future__ import annotations
