@@ -122,16 +122,29 @@ async def test_the_standby_takes_over_at_once_and_handles_each_estop_once(
             assert await pub.publish(GLOVE_SAMPLE, sample(i), glove="g1")
             await asyncio.sleep(0.005)
         assert await pub.publish(ARM_ESTOP, stop("handled by the main session"), arm="arm1")
-        await until(lambda: len(seqs) == 20 and len(stops) == 1)
-        await asyncio.sleep(0.3)  # the standby's copies have arrived too
+
+        def copies() -> float:
+            return value(metrics.DROPPED, service="standby", topic="glove_sample",
+                         reason="standby_copy") - copies0  # fmt: skip
+
+        await until(lambda: len(seqs) == 20 and len(stops) == 1 and copies() == 20)
+        await asyncio.sleep(0.2)
         assert seqs == list(range(20))
-        assert value(metrics.DROPPED, service="standby", topic="glove_sample",
-                     reason="standby_copy") - copies0 == 20  # fmt: skip
+        assert copies() == 20
+        standby = bus._standby
+        assert standby is not None
+
+        def kept(reason: str) -> bool:
+            held = standby.inbox._held or ()
+            return any(
+                isinstance(m.payload, bytes) and reason.encode() in m.payload for _, m in held
+            )
 
         # The main session's node stops delivering: this e-stop reaches the standby only.
         proxy.freeze()
         assert await pub.publish(ARM_ESTOP, stop("only the standby got it"), arm="arm1")
-        await asyncio.sleep(0.3)
+        await until(lambda: kept("only the standby got it"))
+        await asyncio.sleep(0.1)
         assert len(stops) == 1
         sessions = bus.sessions
         proxy.cut()  # and is lost

@@ -203,7 +203,9 @@ async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
             assert resumed_s < 2.0
             assert "promoted" in [w for t, w, _ in sub.timeline if t >= t_kill]
             assert sub.broker[1] != cluster.nodes[victim].mqtt
-            async with asyncio.timeout(10):
+            # A retained e-stop waits in nats-server for the retained stream's leader (4 s
+            # per publish when it was the victim) before it is delivered.
+            async with asyncio.timeout(40):
                 while len(stops) < 3:
                     await asyncio.sleep(0.02)
             await asyncio.sleep(2.5)  # no copy comes late
