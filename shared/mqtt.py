@@ -734,8 +734,11 @@ class Bus:
                     _check_granted(filters, await client.subscribe(filters))
                 standby = self._standby = _Standby(client, inbox, (host, port), client_id, stack)
                 self._mark("standby_ready", f"{host}:{port}")
-                for f, qos in set(self._filters()) - set(filters):  # registered meanwhile
+                now = self._filters()  # (un)registered meanwhile
+                for f, qos in set(now) - set(filters):
                     self._spawn(self._subscribe_late(client, f, qos))
+                for f in {f for f, _ in filters} - {f for f, _ in now}:
+                    self._spawn(self._unsubscribe_late(client, f))
                 if self.broker == (host, port):
                     standby.done.set()  # the main session moved here meanwhile
                 done = asyncio.ensure_future(standby.done.wait())
