@@ -201,9 +201,9 @@ async def trial(c: NatsCluster, v: int, args: argparse.Namespace) -> dict[str, A
     while time.monotonic() < end:
         # The stream is back when a reader gets a sample sensed after the kill (through the
         # data session, or the main session while the data session reconnects).
-        got = [w.first_after for w in (pred, twin) if w.first_after is not None]
-        if got:
-            watched["glove_ingest"].first_after = min(got)
+        seen = [w.first_after for w in (pred, twin) if w.first_after is not None]
+        if seen:
+            watched["glove_ingest"].first_after = min(seen)
         promoted = after(safe.bus, t_kill, "promoted")
         if promoted is not None:
             safe.first_after = min(promoted, safe.first_after or promoted)
