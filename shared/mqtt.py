@@ -232,6 +232,7 @@ class Bus:
         self._data_client: aiomqtt.Client | None = None
         self._data_task: asyncio.Task[None] | None = None
         self._standby: _Standby | None = None
+        self._standby_up = asyncio.Event()  # set while `_standby` is a live one
         self._standby_task: asyncio.Task[None] | None = None
         self._standby_on = settings.standby_on()
         # Hashes of the safety and control messages dispatched last, and until when those
@@ -632,6 +633,7 @@ class Bus:
         if standby is None or not standby.alive():
             return None
         self._standby = None
+        self._standby_up.clear()
         standby.promoted = True
         standby.done.set()  # its task sets up the next one
         return standby
@@ -647,13 +649,15 @@ class Bus:
         self._first_pending = True
         self.connected.set()
         metrics.CONNECTED.labels(self.service).set(1)
-        # Not awaited: at QoS 1 a cluster node electing its JetStream leaders may take
-        # seconds to acknowledge, and the messages already flowing must not wait for it.
-        self.publish_soon(
-            STATUS, self._status("online"), service=self.identity, instance=self.instance
-        )
-        if promoted or self._gave_up_on_attempts():
-            # A lost session's node, if alive, fires its will (`offline`) when it notices.
+        if promoted:
+            self._spawn(self._settle_promoted(client))
+        else:
+            # Not awaited: at QoS 1 a cluster node electing its JetStream leaders may take
+            # seconds to acknowledge, and the messages already flowing must not wait for it.
+            self.publish_soon(
+                STATUS, self._status("online"), service=self.identity, instance=self.instance
+            )
+        if self._gave_up_on_attempts():
             self._spawn(self._say_online_again(client))
         event(
             log,
@@ -668,7 +672,7 @@ class Bus:
         standby = self._standby
         if standby is not None and standby.address == (host, port):
             standby.done.set()  # retired: a standby on the main session's node guards nothing
-        for hook in self._hooks:
+        for hook in [] if promoted else self._hooks:
             self._spawn(hook())
         try:
             async with asyncio.TaskGroup() as tg:
@@ -733,6 +737,7 @@ class Bus:
                 if filters:
                     _check_granted(filters, await client.subscribe(filters))
                 standby = self._standby = _Standby(client, inbox, (host, port), client_id, stack)
+                self._standby_up.set()
                 self._mark("standby_ready", f"{host}:{port}")
                 now = self._filters()  # (un)registered meanwhile
                 for f, qos in set(now) - set(filters):
@@ -759,6 +764,7 @@ class Bus:
             finally:
                 if self._standby is standby:
                     self._standby = None
+                    self._standby_up.clear()
                 if standby is None or not standby.promoted:
                     with contextlib.suppress(Exception):
                         await stack.aclose()
@@ -829,6 +835,23 @@ class Bus:
             if what == "lost" and "timed out" in detail:
                 return True
         return False
+
+    async def _settle_promoted(self, client: aiomqtt.Client) -> None:
+        """What a connect does (`online`, the on-connect hooks), for a promoted standby once
+        the next standby is up: a session can be made again, so the cluster's leaders are
+        back. Earlier, nats-server would store a retained or QoS 1 publish through a dead
+        leader, hold the session's reads for 4 s or more and then close it
+        (docs/scaling.md). Then `online` once more, for a will that a live node fires late."""
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(self._standby_up.wait(), 15.0)
+        if self._client is not client or not self.connected.is_set():
+            return
+        self.publish_soon(
+            STATUS, self._status("online"), service=self.identity, instance=self.instance
+        )
+        for hook in self._hooks:
+            self._spawn(hook())
+        await self._say_online_again(client)
 
     async def _say_online_again(self, client: aiomqtt.Client) -> None:
         """A broker may finish a CONNECT that we gave up on and, finding the socket closed,

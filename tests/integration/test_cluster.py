@@ -36,8 +36,10 @@ def cluster(nats_cluster: NatsCluster) -> NatsCluster:
     return nats_cluster
 
 
-def bus(cluster: NatsCluster, site: str, user: str, order: list[int] | None = None) -> Bus:
-    s = cluster.bus_settings(site)
+def bus(
+    cluster: NatsCluster, site: str, user: str, order: list[int] | None = None, **settings: object
+) -> Bus:
+    s = cluster.bus_settings(site, **settings)
     if order is not None:
         s = s.model_copy(update={"brokers": [cluster.brokers[i] for i in order]})
     return Bus(user, s, username=user, password=cluster.users[user])
@@ -133,14 +135,18 @@ async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
     """The worst node to lose: the one that leads `$MQTT_sess`. Until the survivors elect a
     new leader (4–9 s) no node accepts a new MQTT session or subscription; the subscriber's
     standby, subscribed before, takes over at once. E-stops published just before, at and
-    just after the kill are each handled exactly once."""
+    just after the kill are each handled exactly once (when acknowledged: a publisher's own
+    connection may stall behind the retained stream's election too, point 3 of
+    docs/scaling.md, so the e-stop publishers wait long for their acknowledgements)."""
     sess = cluster.leaders(0)["sess"]
     victim = cluster.index(sess)
     ring = [victim, (victim + 1) % 3, (victim + 2) % 3]
     # The glove stream and the e-stops come from the survivors (main and data sessions),
     # the subscriber's main session is on the victim, its standby on a survivor.
     pub = bus(cluster, site, "glove_ingest", order=[ring[1], ring[2], ring[0]])
-    ops = bus(cluster, site, "arm_commander", order=[ring[2], ring[1], ring[0]])
+    slow = {"timeout_s": 30.0, "keepalive_s": 30}
+    ops = bus(cluster, site, "arm_commander", order=[ring[2], ring[1], ring[0]], **slow)
+    ops2 = bus(cluster, site, "twin_state", order=[ring[1], ring[2], ring[0]], **slow)
     sub = bus(cluster, site, "twin_state", order=ring)
     arrivals: list[tuple[float, int]] = []  # (monotonic s, t_sense_ns)
     stops: list[str] = []
@@ -156,6 +162,12 @@ async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
 
     sub.subscribe(GLOVE_SAMPLE, on_sample, observe=True)
     sub.subscribe(ARM_ESTOP, on_stop, arm="arm1")
+    hooks: list[float] = []
+
+    async def on_connect() -> None:
+        hooks.append(time.monotonic())
+
+    sub.on_connect(on_connect)
 
     async def stream() -> None:
         seq = 0
@@ -169,8 +181,8 @@ async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
             seq += 1
             await asyncio.sleep(max(0.0, t0 + seq * 0.02 - time.monotonic()))
 
-    async with pub, ops, sub:
-        for b in (pub, ops, sub):
+    async with pub, ops, ops2, sub:
+        for b in (pub, ops, ops2, sub):
             await b.wait_connected(30)
         async with asyncio.timeout(30):
             while sub._standby is None or pub.data_broker is None:
@@ -188,12 +200,13 @@ async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
                     await asyncio.sleep(0.02)
             await asyncio.sleep(0.3)  # the standby has its copy too
             assert cluster.leaders(ring[1])["sess"] == sess  # still the leader
-            ops.publish_soon(ARM_ESTOP, stop("at the kill"), arm="arm1")
+            at = asyncio.create_task(ops.publish(ARM_ESTOP, stop("at the kill"), arm="arm1"))
             await asyncio.sleep(0)  # handed to the socket, then the node dies
             kill_ns, t_kill = now_ns(), time.monotonic()
             cluster.kill(victim)
             await asyncio.sleep(0.05)
-            ops.publish_soon(ARM_ESTOP, stop("after the kill"), arm="arm1")
+            later = stop("after the kill")
+            after = asyncio.create_task(ops2.publish(ARM_ESTOP, later, arm="arm1"))
             async with asyncio.timeout(30):
                 while not any(t_sense > kill_ns for _, t_sense in arrivals):
                     await asyncio.sleep(0.01)
@@ -204,12 +217,27 @@ async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
             assert "promoted" in [w for t, w, _ in sub.timeline if t >= t_kill]
             assert sub.broker[1] != cluster.nodes[victim].mqtt
             # A retained e-stop waits in nats-server for the retained stream's leader (4 s
-            # per publish when it was the victim) before it is delivered.
-            async with asyncio.timeout(40):
-                while len(stops) < 3:
+            # when it was the victim) before it is delivered, and is acknowledged after.
+            acked = {"at the kill": await at, "after the kill": await after}
+            async with asyncio.timeout(20):
+                while not all(r in stops for r, ok in acked.items() if ok):
                     await asyncio.sleep(0.02)
             await asyncio.sleep(2.5)  # no copy comes late
-            assert stops == ["before", "at the kill", "after the kill"]
+            async with asyncio.timeout(20):  # the promoted session's hooks: once it settled
+                while not any(t > t_kill for t in hooks):
+                    await asyncio.sleep(0.05)
+            timeline = [(round(t - t_kill, 2), w) for t, w, _ in sub.timeline if t >= t_kill]
+            print(f"e-stops handled {stops}, acknowledged {acked}; subscriber {timeline}")
+            # The promoted session survived the election (it published nothing through the
+            # dead leaders, which would have made nats-server close it).
+            assert [w for _, w in timeline if w in ("lost", "promoted", "connect")] == [
+                "lost",
+                "promoted",
+            ]
+            assert stops[0] == "before" and stops.count("before") == 1
+            for reason, ok in acked.items():  # acknowledged: delivered, so handled once
+                n = stops.count(reason)
+                assert n == 1 if ok else n <= 1, (reason, n)
         finally:
             feeder.cancel()
     cluster.restart(victim)
