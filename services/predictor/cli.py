@@ -91,23 +91,43 @@ def evaluate(
 def train(
     data: PathsOpt,
     out: Annotated[Path, typer.Option(help="model file to write (.pt)")],
-    kind: Annotated[str, typer.Option(help="ddpg (improved) or ddpg_paper")] = "ddpg",
+    kind: Annotated[
+        str, typer.Option(help="ddpg (improved), ddpg_paper, or direct (supervised, every horizon)")
+    ] = "ddpg",
     signs: Annotated[str, typer.Option(help="dynamic, static or all")] = "all",
+    val_signs: Annotated[
+        str | None, typer.Option(help="direct: the validation people's signs (default: --signs)")
+    ] = None,
     horizons: Annotated[str, typer.Option(help="ms, comma-separated")] = "20,40,60,80,100",
     steps: Annotated[int, typer.Option(help="DDPG training steps")] = 50_000,
+    epochs: Annotated[int, typer.Option(help="direct: most epochs (early stopping)")] = 30,
+    nets: Annotated[int, typer.Option(help="direct: networks in the ensemble")] = 1,
+    hidden: Annotated[str, typer.Option(help="direct: hidden layer sizes")] = "256,128",
+    base: Annotated[str, typer.Option(help="direct: ridge or hold, what it corrects")] = "ridge",
     keep_spins: bool = False,
     seed: int = 0,
 ) -> None:
-    """Train a DDPG predictor and write its model file (normalization, window, horizons…)."""
+    """Train a predictor and write its model file (normalization, window, horizons…): the
+    DDPG forms, or the supervised `direct` network onto every horizon at once."""
     import torch
 
     from services.predictor.train import train_model
 
     torch.set_num_threads(1)
-    if kind not in ("ddpg", "ddpg_paper"):
-        raise typer.BadParameter("--kind must be ddpg or ddpg_paper")
-    if signs not in ("dynamic", "static", "all"):
-        raise typer.BadParameter("--signs must be dynamic, static or all")
+    if kind not in ("ddpg", "ddpg_paper", "direct"):
+        raise typer.BadParameter("--kind must be ddpg, ddpg_paper or direct")
+    for name, value in (("--signs", signs), ("--val-signs", val_signs or signs)):
+        if value not in ("dynamic", "static", "all"):
+            raise typer.BadParameter(f"{name} must be dynamic, static or all")
+    if base not in ("ridge", "hold"):
+        raise typer.BadParameter("--base must be ridge or hold")
+    direct = None
+    if kind == "direct":
+        from services.predictor.direct import DirectConfig
+
+        direct = DirectConfig(
+            hidden=tuple(_csv_ints(hidden)), epochs=epochs, nets=nets, base=base, seed=seed
+        )
     try:
         model = train_model(
             data,
@@ -118,6 +138,8 @@ def train(
             keep_spins=keep_spins,
             seed=seed,
             say=lambda s: typer.echo(s, err=True),
+            direct=direct,
+            val_signs=val_signs,  # type: ignore[arg-type]
         )
     except (ValueError, FileNotFoundError) as exc:
         typer.echo(f"error: {exc}", err=True)

@@ -130,6 +130,10 @@ class FilePredictor:
 def describe_model(model: PredictorModel) -> str:
     """An honest name: the improved form's kept actor is usually the pre-trained one."""
     prov = model.provenance
+    if model.kind == "direct":
+        nets = f", ensemble of {len(model.actors)}" if len(model.actors) > 1 else ""
+        base = model.options.get("base", "ridge")
+        return f"{base} + supervised network onto every horizon (direct{nets}; no DDPG)"
     if model.kind != "ddpg":
         return f"{model.kind} (the paper's DDPG)"
     kept = prov.get("kept_step")

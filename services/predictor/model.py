@@ -11,6 +11,14 @@ Kinds:
   model per horizon, action a = tanh(z) mapped by the scaled tanh onto the physical limits.
 - `ddpg`: the improved form: a correction to the ridge predictor, horizon given as input
   (one model for every horizon), bounded, then clipped to the physical limits.
+- `direct`: a supervised network (plain MSE, no reinforcement learning; trained by
+  `services/predictor/direct.py`) from the standardized window features (the window relative
+  to its newest sample, that sample, the first differences, the ridge's change at every
+  horizon) to a correction of the ridge's prediction at **every horizon at once**: one call
+  gives the whole trajectory, clipped to the physical limits. It keeps the ridge base
+  (`residual.coef`), so the service still offers the ridge as a candidate; in its
+  `ResidualParts`, `feat_mean`/`feat_std` standardize the network's input and `scale_k` is
+  the output scale per horizon (the ridge's residual spread per joint).
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ from services.predictor.baselines import ridge_features
 from shared.handmath import MinMaxNormalizer
 
 F64 = npt.NDArray[np.float64]
-Kind = Literal["ddpg_paper", "ddpg"]
+Kind = Literal["ddpg_paper", "ddpg", "direct"]
 FORMAT = 1
 NET_ARCH = (256, 128)
 
@@ -94,6 +102,24 @@ def residual_base_steps(x: npt.ArrayLike, ks: Sequence[int], parts: ResidualPart
     return out
 
 
+def direct_features(
+    x: npt.ArrayLike, parts: ResidualParts, horizons: Sequence[int], *, diffs: bool = True
+) -> tuple[F64, F64]:
+    """The `direct` kind's standardized input (N, D) and the ridge's change at every horizon
+    (K, N, 7), from one set of ridge features."""
+    z = np.asarray(x, np.float64)
+    f = ridge_features(z)  # (N, F): window − newest, newest, bias
+    coef = np.concatenate([parts.coef[k] for k in horizons], axis=1)  # (F, K·7)
+    delta = f @ coef  # (N, K·7)
+    cols = [f[:, :-1]]
+    if diffs:
+        cols.append(np.diff(z, axis=1).reshape(len(z), -1))
+    cols.append(delta)
+    std: F64 = (np.concatenate(cols, axis=1) - parts.feat_mean) / parts.feat_std
+    out: F64 = delta.reshape(len(z), len(horizons), -1).transpose(1, 0, 2)
+    return std, out
+
+
 @dataclass
 class PredictorModel:
     kind: Kind
@@ -107,6 +133,9 @@ class PredictorModel:
     residual: ResidualParts | None = None
     provenance: dict[str, Any] = field(default_factory=dict)
     name: str = "ddpg"
+    # the `direct` kind's input and base choices (`diffs`: first differences as features;
+    # `base`: "ridge" or "hold", what the correction is added to)
+    options: dict[str, Any] = field(default_factory=dict)
 
     def actor_for(self, k: int) -> nn.Sequential:
         return self.actors[0] if self.kind == "ddpg" else self.actors[k]
@@ -147,6 +176,9 @@ class PredictorModel:
     @torch.no_grad()
     def predict(self, x: npt.ArrayLike, k: int) -> F64:
         """Batched: normalized windows (N, w, 7) → normalized hands at k samples (N, 7)."""
+        if self.kind == "direct":
+            out_k: F64 = self.predict_steps(x, [k])[0]
+            return out_k
         obs = torch.as_tensor(self.obs(x, k), dtype=torch.float32)
         a: F64 = self.actor_for(k)(obs).numpy().astype(np.float64)
         out: F64 = self.action_to_pred(x, k, a)
@@ -157,6 +189,8 @@ class PredictorModel:
         """`predict` at several horizons (K, N, 7); the improved form in one actor call
         (the horizon is an input), features computed once."""
         z = np.asarray(x, np.float64)
+        if self.kind == "direct":
+            return self._direct_steps(z, ks)
         if self.kind != "ddpg" or self.residual is None:
             return np.stack([self.predict(z, k) for k in ks])
         parts = self.residual
@@ -179,6 +213,27 @@ class PredictorModel:
         out: F64 = np.clip(pred, lo, hi)
         return out
 
+    def _direct_steps(self, z: F64, ks: Sequence[int]) -> F64:
+        """The `direct` kind: one network call gives every horizon; `ks` picks from them."""
+        assert self.residual is not None
+        parts = self.residual
+        feats, delta = direct_features(
+            z, parts, self.horizons, diffs=bool(self.options.get("diffs", True))
+        )
+        obs = torch.as_tensor(feats, dtype=torch.float32)
+        a = self.actors[0](obs).numpy().astype(np.float64)
+        for i in range(1, len(self.actors)):  # an ensemble: the outputs averaged
+            a += self.actors[i](obs).numpy()
+        a = (a / len(self.actors)).reshape(len(z), len(self.horizons), -1).transpose(1, 0, 2)
+        rows = [self.horizons.index(k) for k in ks]
+        scale = np.stack([parts.scale_k[k] for k in ks])[:, None, :]  # (K, 1, 7)
+        base = z[None, :, -1, :]
+        if self.options.get("base", "ridge") == "ridge":
+            base = base + delta[rows]
+        lo, hi = self.bounds
+        out: F64 = np.clip(base + scale * a[rows], lo, hi)
+        return out
+
     # -- files ------------------------------------------------------------------------
     def save(self, path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -195,6 +250,7 @@ class PredictorModel:
             "actors": {str(k): a.state_dict() for k, a in self.actors.items()},
             "critics": {str(k): c.state_dict() for k, c in self.critics.items()},
             "provenance": self.provenance,
+            "options": self.options,
         }
         if self.residual is not None:
             r = self.residual
@@ -226,7 +282,8 @@ class PredictorModel:
                     int(k): v.numpy().astype(np.float64) for k, v in r.get("scale_k", {}).items()
                 },
             )
-        actors = {int(k): _net_from_state(sd, tanh_out=True) for k, sd in blob["actors"].items()}
+        tanh = blob["kind"] != "direct"  # the direct kind's output is linear
+        actors = {int(k): _net_from_state(sd, tanh_out=tanh) for k, sd in blob["actors"].items()}
         critics = {int(k): _net_from_state(sd, tanh_out=False) for k, sd in blob["critics"].items()}
         lo, hi = blob["bounds"]
         return cls(
@@ -241,6 +298,7 @@ class PredictorModel:
             residual=residual,
             provenance=dict(blob["provenance"]),
             name=str(blob.get("name", blob["kind"])),
+            options=dict(blob.get("options", {})),
         )
 
 
