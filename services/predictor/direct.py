@@ -56,6 +56,7 @@ class DirectConfig:
     weight_decay: float = 0.0
     max_windows: int = 0  # 0: every training window; else a random subset of this many
     diffs: bool = True  # first differences as extra input features
+    absolute: str = "all"  # the newest angles as inputs: "all", "palm" (not the fingers), "none"
     base: str = "ridge"  # what the correction is added to: "ridge" or "hold"
     # amplitude augmentation: each training window's motion (relative to its newest
     # sample) and its targets' change scaled by one factor in [1 − a, 1 + a]
@@ -65,6 +66,9 @@ class DirectConfig:
     equal_joints: bool = False  # each (horizon, joint) output weighs the same in the loss
     dropout: float = 0.0  # on the hidden layers, while training only
     nets: int = 1  # an ensemble: this many networks (other seeds), their outputs averaged
+    # the ensemble's members' training windows in turn: "all" (weighted as above) or
+    # "dynamic" (only the dynamic signs' windows); empty: every member "all"
+    member_signs: tuple[str, ...] = ()
     seed: int = 0
 
 
@@ -162,11 +166,12 @@ def train_direct(
         np.concatenate([dyn.mask, rest.mask]),
     )
     wwin = np.concatenate([np.ones(len(dyn)), np.full(len(rest), cfg.static_weight)])
+    static = np.concatenate([np.zeros(len(dyn), bool), np.ones(len(rest), bool)])
     del dyn, rest
     if cfg.max_windows and len(tr) > cfg.max_windows:
         keep = np.sort(rng.permutation(len(tr))[: cfg.max_windows])
         tr = MultiWindows(tr.x[keep], tr.y[keep], tr.mask[keep])
-        wwin = wwin[keep]
+        wwin, static = wwin[keep], static[keep]
     val = {k: make_windows(val_ts, norm, k) for k in ks}
     hold = hold_scores(val)
     say(f"direct: {len(tr)} training windows, {sum(map(len, val.values()))} validation")
@@ -180,7 +185,7 @@ def train_direct(
     del ridge_tr
     coef = {k: lin.coef[k] for k in ks}
     probe = ResidualParts(coef, np.zeros(1), np.ones(1), np.ones(7))
-    feats, delta = direct_features(tr.x, probe, ks, diffs=cfg.diffs)
+    feats, delta = direct_features(tr.x, probe, ks, diffs=cfg.diffs, absolute=cfg.absolute)
     base = tr.x[None, :, -1, :].astype(np.float64)
     if cfg.base == "ridge":
         base = base + delta
@@ -212,7 +217,7 @@ def train_direct(
     mt = torch.as_tensor(tr.mask[:, :, None] * lw[None] * wwin[:, None, None], dtype=torch.float32)
     del feats, target
     aug = _Augment(tr, parts, ks, cfg) if cfg.augment > 0 else None
-    options = {"diffs": cfg.diffs, "base": cfg.base}
+    options = {"diffs": cfg.diffs, "base": cfg.base, "absolute": cfg.absolute}
     nets: dict[int, nn.Sequential] = {}
     history: list[list[list[float]]] = []
     kept: list[int] = []
@@ -224,7 +229,13 @@ def train_direct(
             residual=parts, name="direct", options=options,
         )  # fmt: skip
         label = f"direct {i + 1}/{cfg.nets}" if cfg.nets > 1 else "direct"
-        hist, epoch = _fit_one(one, net, ft, yt, mt, val, hold, cfg, aug, rng, label, progress)
+        signs = cfg.member_signs[i % len(cfg.member_signs)] if cfg.member_signs else "all"
+        rows = torch.as_tensor(
+            np.flatnonzero(~static) if signs == "dynamic" else np.arange(len(ft))
+        )
+        hist, epoch = _fit_one(
+            one, net, (ft, yt, mt, rows), val, hold, cfg, aug, rng, label, progress
+        )
         nets[i] = net
         history.append(hist)
         kept.append(epoch)
@@ -258,9 +269,7 @@ def train_direct(
 def _fit_one(
     model: PredictorModel,
     net: nn.Sequential,
-    ft: torch.Tensor,
-    yt: torch.Tensor,
-    mt: torch.Tensor,
+    data: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor],
     val: Mapping[int, Windows],
     hold: Mapping[int, float],
     cfg: DirectConfig,
@@ -271,6 +280,7 @@ def _fit_one(
 ) -> tuple[list[list[float]], int]:
     """One network: Adam on the masked, weighted MSE; the epoch best on validation kept."""
     say = progress or (lambda s: None)
+    ft, yt, mt, rows = data  # features, targets, loss weights; the rows this net trains on
     k = yt.shape[1]
     train_net = _with_dropout(net, cfg.dropout) if cfg.dropout > 0 else net
     opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
@@ -282,9 +292,9 @@ def _fit_one(
     bar = Progress(cfg.epochs, label) if progress else None
     for epoch in range(1, cfg.epochs + 1):
         train_net.train()
-        perm = torch.randperm(len(ft))
+        perm = rows[torch.randperm(len(rows))]
         total = 0.0
-        for b in range(0, len(ft), cfg.batch):
+        for b in range(0, len(perm), cfg.batch):
             j = perm[b : b + cfg.batch]
             xb, yb = (ft[j], yt[j]) if aug is None else aug.batch(j.numpy(), rng)
             out = train_net(xb).view(len(j), k, 7)
@@ -297,7 +307,7 @@ def _fit_one(
         train_net.eval()
         score = val_score(model, val, hold)
         history.append([epoch, round(float(score.mean()), 6)])
-        note = f"loss {total / len(ft):.4f}, val ×hold {score.mean():.4f} " + "/".join(
+        note = f"loss {total / len(perm):.4f}, val ×hold {score.mean():.4f} " + "/".join(
             f"{s:.3f}" for s in score
         )
         if bar is not None and bar.tty:  # a bar on a terminal, a line per epoch otherwise
@@ -344,7 +354,9 @@ class _Augment:
         s = 1.0 + self.cfg.augment * rng.uniform(-1.0, 1.0, size=(len(j), 1, 1))
         x = last + s * (x - last)
         y = last + s * (y - last)
-        feats, delta = direct_features(x, self.parts, self.ks, diffs=self.cfg.diffs)
+        feats, delta = direct_features(
+            x, self.parts, self.ks, diffs=self.cfg.diffs, absolute=self.cfg.absolute
+        )
         base = x[None, :, -1, :] + (delta if self.cfg.base == "ridge" else 0.0)
         t = (y.transpose(1, 0, 2) - base) / self.scale[:, None, :]
         return (

@@ -103,7 +103,12 @@ def residual_base_steps(x: npt.ArrayLike, ks: Sequence[int], parts: ResidualPart
 
 
 def direct_features(
-    x: npt.ArrayLike, parts: ResidualParts, horizons: Sequence[int], *, diffs: bool = True
+    x: npt.ArrayLike,
+    parts: ResidualParts,
+    horizons: Sequence[int],
+    *,
+    diffs: bool = True,
+    absolute: str = "all",
 ) -> tuple[F64, F64]:
     """The `direct` kind's standardized input (N, D) and the ridge's change at every horizon
     (K, N, 7), from one set of ridge features."""
@@ -111,7 +116,12 @@ def direct_features(
     f = ridge_features(z)  # (N, F): window − newest, newest, bias
     coef = np.concatenate([parts.coef[k] for k in horizons], axis=1)  # (F, K·7)
     delta = f @ coef  # (N, K·7)
-    cols = [f[:, :-1]]
+    n_rel = (z.shape[1] - 1) * z.shape[2]
+    cols = [f[:, :n_rel]]  # the window relative to its newest sample
+    if absolute == "all":  # the newest sample itself
+        cols.append(z[:, -1, :])
+    elif absolute == "palm":  # only the palm's (physical IMU angles, not per-person ranges)
+        cols.append(z[:, -1, 5:])
     if diffs:
         cols.append(np.diff(z, axis=1).reshape(len(z), -1))
     cols.append(delta)
@@ -134,7 +144,8 @@ class PredictorModel:
     provenance: dict[str, Any] = field(default_factory=dict)
     name: str = "ddpg"
     # the `direct` kind's input and base choices (`diffs`: first differences as features;
-    # `base`: "ridge" or "hold", what the correction is added to)
+    # `absolute`: which newest angles are inputs, "all", "palm" or "none"; `base`: "ridge"
+    # or "hold", what the correction is added to)
     options: dict[str, Any] = field(default_factory=dict)
 
     def actor_for(self, k: int) -> nn.Sequential:
@@ -218,7 +229,11 @@ class PredictorModel:
         assert self.residual is not None
         parts = self.residual
         feats, delta = direct_features(
-            z, parts, self.horizons, diffs=bool(self.options.get("diffs", True))
+            z,
+            parts,
+            self.horizons,
+            diffs=bool(self.options.get("diffs", True)),
+            absolute=str(self.options.get("absolute", "all")),
         )
         obs = torch.as_tensor(feats, dtype=torch.float32)
         a = self.actors[0](obs).numpy().astype(np.float64)

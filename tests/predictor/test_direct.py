@@ -72,7 +72,9 @@ def test_the_service_still_offers_the_ridge_beside_it(tiny_direct: Path) -> None
 
 
 def test_an_ensemble_averages_its_networks() -> None:
-    cfg = DirectConfig(hidden=(8,), epochs=1, patience=1, max_windows=300, nets=2, base="hold")
+    cfg = DirectConfig(
+        hidden=(8,), epochs=1, patience=1, nets=2, base="hold", member_signs=("all", "dynamic")
+    )
     model = train_model([FIXTURE], kind="direct", direct=cfg)
     assert sorted(model.actors) == [0, 1] and model.options["base"] == "hold"
     model.bounds = (np.full(7, -np.inf), np.full(7, np.inf))  # no clipping: plain averages
