@@ -102,6 +102,9 @@ def train(
     steps: Annotated[int, typer.Option(help="DDPG training steps")] = 50_000,
     epochs: Annotated[int, typer.Option(help="direct: most epochs (early stopping)")] = 30,
     nets: Annotated[int, typer.Option(help="direct: networks in the ensemble")] = 1,
+    member_signs: Annotated[
+        str, typer.Option(help="direct: each member's windows in turn, e.g. all,dynamic")
+    ] = "all",
     hidden: Annotated[str, typer.Option(help="direct: hidden layer sizes")] = "256,128",
     base: Annotated[str, typer.Option(help="direct: ridge or hold, what it corrects")] = "ridge",
     keep_spins: bool = False,
@@ -119,6 +122,9 @@ def train(
     for name, value in (("--signs", signs), ("--val-signs", val_signs or signs)):
         if value not in ("dynamic", "static", "all"):
             raise typer.BadParameter(f"{name} must be dynamic, static or all")
+    members = tuple(m.strip() for m in member_signs.split(",") if m.strip())
+    if not members or any(m not in ("all", "dynamic") for m in members):
+        raise typer.BadParameter("--member-signs: all or dynamic, comma-separated")
     if base not in ("ridge", "hold"):
         raise typer.BadParameter("--base must be ridge or hold")
     direct = None
@@ -126,7 +132,12 @@ def train(
         from services.predictor.direct import DirectConfig
 
         direct = DirectConfig(
-            hidden=tuple(_csv_ints(hidden)), epochs=epochs, nets=nets, base=base, seed=seed
+            hidden=tuple(_csv_ints(hidden)),
+            epochs=epochs,
+            nets=nets,
+            member_signs=members,
+            base=base,
+            seed=seed,
         )
     try:
         model = train_model(

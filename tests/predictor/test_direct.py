@@ -106,11 +106,12 @@ def test_train_cli_writes_a_direct_model(tmp_path: Path) -> None:
     cmd = [
         sys.executable, "-m", "services.stack.cli", "predictor", "train", "--kind", "direct",
         "--data", str(FIXTURE), "--out", str(out), "--epochs", "1", "--hidden", "8",
-        "--horizons", "20,60", "--val-signs", "dynamic",
+        "--horizons", "20,60", "--val-signs", "dynamic", "--nets", "2",
+        "--member-signs", "all,dynamic",
     ]  # fmt: skip
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
-    assert "direct epoch 1" in res.stderr
+    assert "direct 1/2 epoch 1" in res.stderr and "direct 2/2 epoch 1" in res.stderr
     model = PredictorModel.load(out)
-    assert model.kind == "direct" and model.horizons == (1, 3)
+    assert model.kind == "direct" and model.horizons == (1, 3) and len(model.actors) == 2
     assert model.provenance["users"] == ["001", "002", "003"]
