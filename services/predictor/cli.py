@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -155,6 +156,7 @@ def train(
     except (ValueError, FileNotFoundError) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
+    model.provenance.setdefault("command", "greentwin " + " ".join(sys.argv[1:]))
     model.save(out)
     typer.echo(f"wrote {out} ({out.stat().st_size // 1024} KiB)")
 

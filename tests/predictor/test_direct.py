@@ -115,3 +115,4 @@ def test_train_cli_writes_a_direct_model(tmp_path: Path) -> None:
     model = PredictorModel.load(out)
     assert model.kind == "direct" and model.horizons == (1, 3) and len(model.actors) == 2
     assert model.provenance["users"] == ["001", "002", "003"]
+    assert model.provenance["command"].startswith("greentwin predictor train --kind direct")
