@@ -116,3 +116,42 @@ def test_train_cli_writes_a_direct_model(tmp_path: Path) -> None:
     assert model.kind == "direct" and model.horizons == (1, 3) and len(model.actors) == 2
     assert model.provenance["users"] == ["001", "002", "003"]
     assert model.provenance["command"].startswith("greentwin predictor train --kind direct")
+
+
+class _Bus:
+    identity, instance = "predictor-direct-test", "main"
+
+
+async def test_the_service_serves_a_direct_model_as_the_replay_scores(tiny_direct: Path) -> None:
+    """The service's handler and batch with a direct model publish what `served` scores."""
+    from services.predictor.engine import ModelBook, to_message_range
+    from services.predictor.selector import Selector
+    from services.predictor.served import replay_take
+    from services.predictor.service import Predictor
+    from services.predictor.settings import PredictorSettings
+    from shared.schemas import GloveSample, HandAngles
+
+    model = PredictorModel.load(tiny_direct)
+    settings = PredictorSettings(model=tiny_direct, horizon_ms=40.0)
+    p = Predictor(_Bus(), settings, ModelBook(model))  # type: ignore[arg-type]
+    takes = load_takes([FIXTURE / "002"], "dynamic")
+    bank = bank_for_model(model)
+    sel = Selector(bank.names)
+    live, offline = [], []
+    seq0 = 0
+    for a in takes.angles[:2]:
+        for i, row in enumerate(a):
+            s = GloveSample(
+                glove="g", seq=seq0 + i, t_sense_ns=1, hand=HandAngles.from_array(row),
+                source="replay",
+            )  # fmt: skip
+            await p.on_sample(s, {"glove": "g"})
+            out = p.predict_pending()
+            if i >= 19 and i < len(a) - 2:
+                live.append(out[0][1].hand.as_array())
+                assert len(out[0][1].points) == 5  # the whole trajectory, 20–100 ms
+        served, _ = replay_take(sel, bank, model.normalizer, "g", a, 2)
+        offline.append(model.normalizer.inverse(served))
+        seq0 += len(a) + 100  # a gap between takes, as the replay has
+    expect = to_message_range(np.concatenate(offline))
+    assert np.allclose(np.stack(live), expect, atol=1e-4)

@@ -130,7 +130,7 @@ def test_references_come_from_the_model_file(tiny_model_path: Path) -> None:
     # a model file without one is served without per-glove normalization
     model.provenance.pop("glove_reference")
     assert ServiceNorms(True).maps(model, ["g"]) is None
-    for shipped in ("default", "people_001-015"):
+    for shipped in ("default", "people_001-015", "direct_people_001-015"):
         path = Path(__file__).resolve().parents[2] / f"services/predictor/models/{shipped}.pt"
         assert reference_of(PredictorModel.load(path).provenance) is not None, shipped
 
