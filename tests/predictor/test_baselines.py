@@ -21,7 +21,7 @@ def windows_of(signal: F64, k: int, w: int = 20) -> Windows:
 
 def ramp(n: int = 200) -> F64:
     t = np.arange(n)[:, None]
-    return 0.1 + 0.002 * t * np.arange(1, 8)[None, :]
+    return np.asarray(0.1 + 0.002 * t * np.arange(1, 8)[None, :], np.float64)
 
 
 def sines(n: int = 400, seed: int = 0) -> F64:

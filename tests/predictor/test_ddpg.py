@@ -21,12 +21,13 @@ from services.predictor.data import (
 from services.predictor.env import HandMotionEnv
 from services.predictor.model import PredictorModel
 from services.predictor.policy import DDPGConfig, check_env_all, train_ddpg
+from shared.handmath import MinMaxNormalizer
 from tests.predictor.conftest import FIXTURE
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _data() -> tuple[dict, object, tuple]:  # type: ignore[type-arg]
+def _data() -> tuple[dict, MinMaxNormalizer, tuple]:  # type: ignore[type-arg]
     ts = load_takes([FIXTURE / "001", FIXTURE / "002"])
     norm = fit_normalizer(ts)
     return {k: make_windows(ts, norm, k) for k in (1, 3)}, norm, phys_bounds_norm(norm)
