@@ -228,12 +228,14 @@ async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
                     await asyncio.sleep(0.05)
             timeline = [(round(t - t_kill, 2), w) for t, w, _ in sub.timeline if t >= t_kill]
             print(f"e-stops handled {stops}, acknowledged {acked}; subscriber {timeline}")
-            # The promoted session survived the election (it published nothing through the
-            # dead leaders, which would have made nats-server close it).
-            assert [w for _, w in timeline if w in ("lost", "promoted", "connect")] == [
-                "lost",
-                "promoted",
-            ]
+            # Every session lost was replaced by its standby at once, never by a new connect
+            # (which the election would hold up). Usually the promoted session survives the
+            # election; when nats-server still closes it (its deferred `online`, a QoS 1
+            # publish the retained stream's election cannot store yet) the next standby,
+            # already up, is promoted in turn.
+            events = [w for _, w in timeline if w in ("lost", "promoted", "connect")]
+            assert events[:2] == ["lost", "promoted"] and "connect" not in events
+            assert events.count("lost") == events.count("promoted") <= 2
             assert stops[0] == "before" and stops.count("before") == 1
             for reason, ok in acked.items():  # acknowledged: delivered, so handled once
                 n = stops.count(reason)
