@@ -45,7 +45,7 @@ def latency(
             "--model",
             "--predictor-model",
             help="the predictor's model file (default services/predictor/models/"
-            "people_001-015.pt, which never saw people 016-020)",
+            "direct_people_001-015.pt, which never saw people 016-020)",
         ),
     ] = None,
     browser: Annotated[

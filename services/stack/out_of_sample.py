@@ -1,7 +1,8 @@
 """Out-of-sample by default (issue 16): the experiment replays a person its model never saw.
 
-The shipped `default.pt` saw all twenty people of the data set; `people_001-015.pt` saw
-001–015 (provenance inside each file). The experiment's default model is the latter and its
+The shipped `default.pt` saw all twenty people of the data set; `direct_people_001-015.pt`
+(and the older `people_001-015.pt`) saw 001–015 (provenance inside each file). The
+experiment's default model is `direct_people_001-015.pt` and its
 default recording the first person of the data set the model did not see; a replayed person
 among the model's people is said loudly, in the terminal and in the report.
 """
@@ -17,7 +18,7 @@ from services.stack.plan import default_recording as any_recording
 from shared.recordings import SignFilter, load_recordings
 
 MODELS = REPO_ROOT / "services" / "predictor" / "models"
-DEFAULT_MODEL = MODELS / "people_001-015.pt"
+DEFAULT_MODEL = MODELS / "direct_people_001-015.pt"
 DATA = REPO_ROOT.parent / "shared" / "data" / "asl_dataglove"
 
 
@@ -68,7 +69,7 @@ def verdict(seen: Sequence[str] | None, replayed: Sequence[str]) -> dict[str, An
         warn = (
             f"WARNING: in-sample — the model saw the replayed people {', '.join(overlap)}: "
             "its prediction errors here are optimistic (replay a person it never saw, e.g. "
-            "--model services/predictor/models/people_001-015.pt with "
+            "--model services/predictor/models/direct_people_001-015.pt with "
             "--recording ../shared/data/asl_dataglove/016)"
         )
     return {

@@ -97,7 +97,7 @@ def test_short_edge_run_writes_the_report(tmp_path: Path) -> None:
     assert summary["stages"]["network:glove_ingest>latency_probe"]["n"] > 100
     # the same-instant measure (issue 16): the keys other tools read
     assert summary["duration_s"] == 8 and summary["recording"] == str(FIXTURE_001)
-    assert summary["model"]["path"].endswith("people_001-015.pt")
+    assert Path(summary["model"]["path"]).name == "direct_people_001-015.pt"
     assert summary["model"]["people_seen"] == [f"{i:03d}" for i in range(1, 16)]
     # replaying a person the model saw is flagged: terminal, summary and report
     assert summary["model"]["in_sample"] is True and summary["model"]["replayed_people"] == ["001"]
