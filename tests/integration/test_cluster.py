@@ -45,24 +45,26 @@ def bus(
     return Bus(user, s, username=user, password=cluster.users[user])
 
 
+async def stream_gloves(pub: Bus, gloves: int = 10) -> None:
+    """Every glove at 50 Hz (paced from the start, so a stall is caught up), until cancelled."""
+    seq = 0
+    t0 = time.monotonic()
+    while True:
+        for g in range(gloves):
+            s = GloveSample(
+                glove=f"g{g}", seq=seq, t_sense_ns=now_ns(), hand=HAND, source="synthetic"
+            )
+            await pub.publish(GLOVE_SAMPLE, s, glove=f"g{g}")
+        seq += 1
+        await asyncio.sleep(max(0.0, t0 + seq * 0.02 - time.monotonic()))
+
+
 @pytest.fixture
 async def glove_stream(cluster: NatsCluster, site: str) -> AsyncIterator[Bus]:
     pub = bus(cluster, site, "glove_ingest", order=[0, 1, 2])
-
-    async def stream() -> None:
-        seq = 0
-        while True:
-            for g in range(10):
-                s = GloveSample(
-                    glove=f"g{g}", seq=seq, t_sense_ns=now_ns(), hand=HAND, source="synthetic"
-                )
-                await pub.publish(GLOVE_SAMPLE, s, glove=f"g{g}")
-            seq += 1
-            await asyncio.sleep(0.02)
-
     async with pub:
         await pub.wait_connected(30)
-        task = asyncio.create_task(stream())
+        task = asyncio.create_task(stream_gloves(pub))
         yield pub
         task.cancel()
 
@@ -169,18 +171,6 @@ async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
 
     sub.on_connect(on_connect)
 
-    async def stream() -> None:
-        seq = 0
-        t0 = time.monotonic()
-        while True:
-            for g in range(10):
-                s = GloveSample(
-                    glove=f"g{g}", seq=seq, t_sense_ns=now_ns(), hand=HAND, source="synthetic"
-                )
-                await pub.publish(GLOVE_SAMPLE, s, glove=f"g{g}")
-            seq += 1
-            await asyncio.sleep(max(0.0, t0 + seq * 0.02 - time.monotonic()))
-
     async with pub, ops, ops2, sub:
         for b in (pub, ops, ops2, sub):
             await b.wait_connected(30)
@@ -189,7 +179,7 @@ async def test_the_standby_resumes_at_once_when_the_session_streams_leader_dies(
                 await asyncio.sleep(0.05)
         assert sub.broker[1] == cluster.nodes[victim].mqtt
         assert sub._standby.address[1] != cluster.nodes[victim].mqtt
-        feeder = asyncio.create_task(stream())
+        feeder = asyncio.create_task(stream_gloves(pub))
         try:
             async with asyncio.timeout(30):
                 while len(arrivals) < 100:

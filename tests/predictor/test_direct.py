@@ -14,7 +14,9 @@ from services.predictor.direct import DirectConfig, multi_windows
 from services.predictor.model import PredictorModel
 from services.predictor.selector import bank_for_model
 from services.predictor.train import train_model
+from shared.schemas import Prediction
 from tests.predictor.conftest import FIXTURE
+from tests.predictor.streamed import service_vs_replay
 
 ROOT = Path(__file__).resolve().parents[2]
 TINY = DirectConfig(hidden=(16, 8), epochs=2, patience=1)
@@ -118,40 +120,12 @@ def test_train_cli_writes_a_direct_model(tmp_path: Path) -> None:
     assert model.provenance["command"].startswith("greentwin predictor train --kind direct")
 
 
-class _Bus:
-    identity, instance = "predictor-direct-test", "main"
-
-
 async def test_the_service_serves_a_direct_model_as_the_replay_scores(tiny_direct: Path) -> None:
     """The service's handler and batch with a direct model publish what `served` scores."""
-    from services.predictor.engine import ModelBook, to_message_range
-    from services.predictor.selector import Selector
-    from services.predictor.served import replay_take
-    from services.predictor.service import Predictor
-    from services.predictor.settings import PredictorSettings
-    from shared.schemas import GloveSample, HandAngles
+    takes = load_takes([FIXTURE / "002"], "dynamic").angles[:2]
 
-    model = PredictorModel.load(tiny_direct)
-    settings = PredictorSettings(model=tiny_direct, horizon_ms=40.0)
-    p = Predictor(_Bus(), settings, ModelBook(model))  # type: ignore[arg-type]
-    takes = load_takes([FIXTURE / "002"], "dynamic")
-    bank = bank_for_model(model)
-    sel = Selector(bank.names)
-    live, offline = [], []
-    seq0 = 0
-    for a in takes.angles[:2]:
-        for i, row in enumerate(a):
-            s = GloveSample(
-                glove="g", seq=seq0 + i, t_sense_ns=1, hand=HandAngles.from_array(row),
-                source="replay",
-            )  # fmt: skip
-            await p.on_sample(s, {"glove": "g"})
-            out = p.predict_pending()
-            if i >= 19 and i < len(a) - 2:
-                live.append(out[0][1].hand.as_array())
-                assert len(out[0][1].points) == 5  # the whole trajectory, 20–100 ms
-        served, _ = replay_take(sel, bank, model.normalizer, "g", a, 2)
-        offline.append(model.normalizer.inverse(served))
-        seq0 += len(a) + 100  # a gap between takes, as the replay has
-    expect = to_message_range(np.concatenate(offline))
-    assert np.allclose(np.stack(live), expect, atol=1e-4)
+    def whole(pred: Prediction) -> None:
+        assert len(pred.points) == 5  # the whole trajectory, 20–100 ms
+
+    live, expect, _ = await service_vs_replay(tiny_direct, takes, on_prediction=whole)
+    assert np.allclose(live, expect, atol=1e-4)

@@ -13,14 +13,9 @@ import numpy as np
 import pytest
 
 from services.predictor.data import load_takes
-from services.predictor.model import PredictorModel
-from services.predictor.selector import Selector, bank_for_model
-from services.predictor.served import replay_take
-from services.predictor.service import Predictor
-from services.predictor.settings import PredictorSettings
 from shared.recordings import write_take
-from shared.schemas import GloveSample, HandAngles
 from tests.predictor.conftest import FIXTURE
+from tests.predictor.streamed import service_vs_replay
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -94,41 +89,13 @@ def test_evaluate_refuses_a_one_row_take(tiny_model_path: Path, tmp_path: Path) 
     assert "has 1 sample" in res.stderr and "full window of 20" in res.stderr
 
 
-class _Bus:
-    identity, instance = "predictor-served-test", "main"
-
-
 async def test_the_service_publishes_what_served_scores(tiny_model_path: Path) -> None:
     """Stream one take through the service's handler and batch; compare with the replay."""
-    model = PredictorModel.load(tiny_model_path)
-    settings = PredictorSettings(model=tiny_model_path, horizon_ms=40.0)
-    from services.predictor.engine import ModelBook
-
-    p = Predictor(_Bus(), settings, ModelBook(model))  # type: ignore[arg-type]
-    takes = load_takes([FIXTURE / "002"], "dynamic")
-    bank = bank_for_model(model)
-    sel = Selector(bank.names)
-    live, offline = [], []
-    seq0 = 0
-    for a in takes.angles[:3]:
-        for i, row in enumerate(a):
-            s = GloveSample(
-                glove="g", seq=seq0 + i, t_sense_ns=1, hand=HandAngles.from_array(row),
-                source="replay",
-            )  # fmt: skip
-            await p.on_sample(s, {"glove": "g"})
-            out = p.predict_pending()
-            if i >= 19 and i < len(a) - 2:
-                live.append(out[0][1].hand.as_array())
-        served, _ = replay_take(sel, bank, model.normalizer, "g", a, 2)
-        offline.append(model.normalizer.inverse(served))
-        seq0 += len(a) + 100  # a gap between takes, as the replay has
-    expect = np.concatenate(offline)
-    from services.predictor.engine import to_message_range
-
+    takes = load_takes([FIXTURE / "002"], "dynamic").angles[:3]
+    live, expect, _ = await service_vs_replay(tiny_model_path, takes)
     # The service computes every horizon in one float32 actor call, a batch of another shape
     # than the replay's: the learned candidate may differ in the sixth decimal of a degree.
-    assert np.allclose(np.stack(live), to_message_range(expect), atol=1e-4)
+    assert np.allclose(live, expect, atol=1e-4)
 
 
 def test_vs_hold_says_what_it_compares_with_one_sign_and_one_wording(

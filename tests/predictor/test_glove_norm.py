@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from services.predictor.data import load_takes
-from services.predictor.engine import ModelBook, candidates_deg, to_message_range
+from services.predictor.engine import candidates_deg
 from services.predictor.glove_norm import (
     GloveNormalizer,
     Reference,
@@ -18,12 +18,9 @@ from services.predictor.glove_norm import (
     reference_of,
 )
 from services.predictor.model import PredictorModel
-from services.predictor.selector import Selector, bank_for_model
-from services.predictor.served import replay_take
-from services.predictor.service import Predictor
-from services.predictor.settings import PredictorSettings
-from shared.schemas import GloveSample, HandAngles
+from services.predictor.selector import bank_for_model
 from tests.predictor.conftest import FIXTURE
+from tests.predictor.streamed import service_vs_replay
 
 REF = Reference(
     lo=np.array([10.0, 10.0, 10.0, 10.0, 10.0, -30.0, -10.0]),
@@ -135,43 +132,18 @@ def test_references_come_from_the_model_file(tiny_model_path: Path) -> None:
         assert reference_of(PredictorModel.load(path).provenance) is not None, shipped
 
 
-class _Bus:
-    identity, instance = "predictor-norm-test", "main"
-
-
 @pytest.mark.parametrize("shift", [False, True])
 async def test_the_service_serves_what_served_norm_scores(
     tiny_model_path: Path, shift: bool
 ) -> None:
     """One person's takes through the service's handler with glove_norm on, against the
     replay with a GloveNormalizer (also for a glove with other finger ranges)."""
-    model = PredictorModel.load(tiny_model_path)
-    ref = reference_of(model.provenance)
-    assert ref is not None
-    settings = PredictorSettings(model=tiny_model_path, horizon_ms=40.0, glove_norm=True)
-    p = Predictor(_Bus(), settings, ModelBook(model))  # type: ignore[arg-type]
-    bank = bank_for_model(model)
-    sel, gn = Selector(bank.names), GloveNormalizer(ref)
-    live, offline = [], []
-    seq0 = 0
-    for a in load_takes([FIXTURE / "002"], "dynamic").angles[:3]:
-        if shift:
-            a = a.copy()
-            a[:, :5] = 0.5 * a[:, :5] + 10.0
-        for i, row in enumerate(a):
-            s = GloveSample(
-                glove="g", seq=seq0 + i, t_sense_ns=1, hand=HandAngles.from_array(row),
-                source="replay",
-            )  # fmt: skip
-            await p.on_sample(s, {"glove": "g"})
-            out = p.predict_pending()
-            if i >= 19 and i < len(a) - 2:
-                live.append(out[0][1].hand.as_array())
-        served, _ = replay_take(sel, bank, model.normalizer, "g", a, 2, glove_norm=gn)
-        offline.append(model.normalizer.inverse(served))
-        seq0 += len(a) + 100
-    assert np.allclose(np.stack(live), to_message_range(np.concatenate(offline)), atol=1e-6)
-    maps = p.glove_norms.maps(model, ["g"])
+    takes = load_takes([FIXTURE / "002"], "dynamic").angles[:3]
+    if shift:
+        takes = [np.column_stack([0.5 * a[:, :5] + 10.0, a[:, 5:]]) for a in takes]
+    live, expect, p = await service_vs_replay(tiny_model_path, takes, glove_norm=True)
+    assert np.allclose(live, expect, atol=1e-6)
+    maps = p.glove_norms.maps(p.book.default, ["g"])
     assert maps is not None
     if shift:
         assert np.all(maps[0][0, :5] > 1.05)  # the half-span glove: being stretched back (warm-up)
