@@ -3,12 +3,12 @@ standby's copy is read, parsed by paho and aiomqtt and discarded at the inbox's 
 
     .venv/bin/python benchmarks/standby_cost.py --gloves 40 --seconds 8 --rounds 3
 
-One Mosquitto, a glove_ingest-like publisher in a process of its own (this script with
-`--publish`: 50 Hz per glove), and in this process a Bus subscribed to the samples like the
-predictor (in order, a trivial handler), by turns with one session (`standby` off) and with
-a standby (the same broker under a second address). Per round: this process's CPU per
-handled sample with and without, and the difference per discarded copy; then the inbox's
-own share, timed alone.
+One Mosquitto, the throughput benchmarks' load generator in a process of its own
+(`benchmarks/loadgen.py publish`: 50 Hz per glove), and in this process a Bus subscribed
+to the samples like the predictor (in order, a trivial handler), by turns with one session
+(`standby` off) and with a standby (the same broker under a second address). Per round:
+this process's CPU per handled sample with and without, and the difference per discarded
+copy; then the inbox's own share, timed alone.
 """
 
 from __future__ import annotations
@@ -28,39 +28,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import aiomqtt
 
 from benchmarks.loadgen import cpu_s
+from benchmarks.throughput import SITE, loadgen
 from services.stack.broker import MosquittoBroker
 from shared import metrics
 from shared.mqtt import Bus
-from shared.schemas import GloveSample, HandAngles, now_ns
+from shared.schemas import GloveSample
 from shared.settings import BusSettings
 from shared.topics import GLOVE_SAMPLE
-
-SITE = "bench"
-HAND = HandAngles(thumb=10, index=20, middle=30, ring=20, little=10, palm_x=5, palm_y=10)
-
-
-async def publish(port: int, gloves: int, seconds: float) -> None:
-    """The load: `gloves` × 50 Hz samples (run in a process of its own)."""
-    s = BusSettings(port=port, site=SITE)
-    pub = Bus("load", s, username="glove_ingest", password=os.environ["COST_PASSWORD"])
-    async with pub:
-        await pub.wait_connected(10)
-        t0, seq = time.monotonic(), 0
-        while time.monotonic() < t0 + seconds:
-            for g in range(gloves):
-                m = GloveSample(glove=f"g{g}", seq=seq, t_sense_ns=now_ns(), hand=HAND,
-                                source="synthetic")  # fmt: skip
-                await pub.publish(GLOVE_SAMPLE, m, glove=f"g{g}")
-            seq += 1
-            await asyncio.sleep(max(0.0, t0 + seq * 0.02 - time.monotonic()))
-
-
-async def loadgen(broker: MosquittoBroker, gloves: int, seconds: float) -> None:
-    cmd = [sys.executable, __file__, "--publish", str(broker.port), "--gloves", str(gloves)]
-    env = {**os.environ, "COST_PASSWORD": broker.passwords["glove_ingest"]}
-    proc = await asyncio.create_subprocess_exec(*cmd, "--seconds", str(seconds), env=env)
-    if await proc.wait():
-        raise RuntimeError("the publisher failed")
 
 
 async def one_run(
@@ -80,7 +54,9 @@ async def one_run(
         await bus.wait_connected(10)
         while standby and bus._standby is None:  # noqa: ASYNC110
             await asyncio.sleep(0.05)
-        load = asyncio.create_task(loadgen(broker, args.gloves, args.seconds + 2))
+        load = asyncio.create_task(
+            loadgen(broker, "--gloves", str(args.gloves), "--seconds", str(args.seconds + 2))
+        )
         await asyncio.sleep(1.0)  # warm up
         copies = metrics.DROPPED.labels(name, "glove_sample", "standby_copy")
         n0, c0, cpu0, t0 = handled[0], copies._value.get(), cpu_s(), time.monotonic()
@@ -125,11 +101,7 @@ async def main() -> None:
     ap.add_argument("--gloves", type=int, default=40)
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--publish", type=int, metavar="PORT", help=argparse.SUPPRESS)
     args = ap.parse_args()
-    if args.publish:
-        await publish(args.publish, args.gloves, args.seconds)
-        return
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start; "
           f"{args.gloves} gloves × 50 Hz", flush=True)  # fmt: skip
     with tempfile.TemporaryDirectory() as d:
