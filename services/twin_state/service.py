@@ -265,16 +265,22 @@ class TwinService:
         if self.model.mode == "Digital2Digital":
             return  # the twin simulates alone: the glove does not move it
         before = dict(self.model.refused)
-        if self.model.on_sample(msg):
+        if self._take_real(msg):
             wait_s = self.settings.prediction_wait_ms / 1e3
             if wait_s > 0 and self.model.awaits_prediction(msg.glove):
                 # Its prediction is on the way (a few ms behind it): the state waits for it.
                 self._wait_for_prediction(msg.glove, wait_s)
             self.changed()
         self._refused("hands", msg.glove, before)
+
+    def _take_real(self, msg: GloveSample) -> bool:
+        """A real sample into the model (from its topic, or carried by its prediction), and
+        how far it corrected the prediction made for its moment."""
+        taken = self.model.on_sample(msg)
         if self.model.last_correction is not None:
             metrics.CORRECTION_DEG.observe(self.model.last_correction[1])
             self.model.last_correction = None
+        return taken
 
     async def _on_glove_online(self, msg: GloveOnline, params: Mapping[str, str]) -> None:
         assert self.fallback is not None  # subscribed with sample_input=fallback only
@@ -294,7 +300,7 @@ class TwinService:
                 # The sample it was made from (its hops up to the predictor), validated as
                 # part of the prediction. Not carried: its `source`, which the twin never
                 # reads (left unset, so nothing can show a made-up one).
-                self.model.on_sample(
+                self._take_real(
                     GloveSample.model_construct(  # type: ignore[call-arg]
                         glove=msg.glove,
                         seq=msg.seq,
