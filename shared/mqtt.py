@@ -62,6 +62,16 @@ Hook = Callable[[], Awaitable[None]]
 
 # CONNACK reason codes after which retrying cannot help (MQTT 3.1.1: 4, 5; MQTT 5: 0x86..0x8C).
 _REFUSED = {4, 5, 134, 135, 138, 140}
+
+
+def _rc(exc: aiomqtt.MqttError) -> int | None:
+    """The reason code of a failed connect or operation (None when there is none); in
+    `_REFUSED` the broker refused the login or the client, and retrying will not help."""
+    rc = getattr(exc, "rc", None)
+    code = rc if isinstance(rc, int) else getattr(rc, "value", None)
+    return code if isinstance(code, int) else None
+
+
 _NODELAY = (socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 # Where a topic matches several subscriptions, the most urgent lane takes it.
 _LANE_ORDER: dict[Lane, int] = {"safety": 0, "control": 1, "stream": 2, "data": 3}
@@ -483,10 +493,7 @@ class Bus:
             if len(self._addresses) > 1 and (self._at != 0 or attempt == 0):
                 delay = random.uniform(0, self.settings.backoff_base_s / 5)
             else:
-                delay = random.uniform(
-                    0,
-                    min(self.settings.backoff_cap_s, self.settings.backoff_base_s * 1.5**attempt),
-                )
+                delay = self._backoff_s(attempt)
                 attempt += 1
             event(log, logging.INFO, "mqtt_reconnect_in", delay_s=round(delay, 3))
             _raise_if_cancelling()
@@ -757,8 +764,7 @@ class Bus:
                     self._mark("standby_lost", "disconnected")
             except aiomqtt.MqttError as exc:
                 self._mark("standby_lost", str(exc))
-                rc = getattr(exc, "rc", None)
-                if (rc if isinstance(rc, int) else getattr(rc, "value", None)) in _REFUSED:
+                if _rc(exc) in _REFUSED:
                     event(log, logging.ERROR, "mqtt_standby_refused", error=str(exc))
                     return  # the main session will say why, if it is refused too
             finally:
@@ -772,10 +778,7 @@ class Bus:
                 attempt = 0  # promoted or retired: the next one at once
                 continue
             attempt += 1
-            s = self.settings
-            await asyncio.sleep(
-                random.uniform(0, min(s.backoff_cap_s, s.backoff_base_s * 1.5**attempt))
-            )
+            await asyncio.sleep(self._backoff_s(attempt))
 
     def _standby_address(self, attempt: int) -> tuple[str, int]:
         """Not the main session's broker; from two after it on (the data session starts on
@@ -808,8 +811,7 @@ class Bus:
                         pass
             except aiomqtt.MqttCodeError as exc:
                 self._mark("data_lost", str(exc))
-                rc = getattr(exc.rc, "value", exc.rc)
-                if rc in _REFUSED:
+                if _rc(exc) in _REFUSED:
                     event(log, logging.ERROR, "mqtt_data_session_refused", error=str(exc))
                     return  # the main session carries everything
             except aiomqtt.MqttError as exc:
@@ -819,10 +821,14 @@ class Bus:
             at = (at + 1) % n
             if at == (self._at + 1) % n:
                 attempt += 1
-            delay = random.uniform(
-                0, min(self.settings.backoff_cap_s, self.settings.backoff_base_s * 1.5**attempt)
+            await asyncio.sleep(
+                self._backoff_s(attempt) if attempt else self.settings.backoff_base_s / 5
             )
-            await asyncio.sleep(delay if attempt else self.settings.backoff_base_s / 5)
+
+    def _backoff_s(self, attempt: int) -> float:
+        """Full-jitter exponential backoff: uniform in [0, min(cap, base · 1.5^attempt)]."""
+        s = self.settings
+        return random.uniform(0, min(s.backoff_cap_s, s.backoff_base_s * 1.5**attempt))
 
     def _sub_qos(self, spec: TopicSpec[Any]) -> int:
         return min(spec.qos, self.settings.subscribe_qos_max)
@@ -895,8 +901,7 @@ class Bus:
             )
 
     def _check_refused(self, exc: aiomqtt.MqttCodeError) -> None:
-        rc = exc.rc
-        code = rc if isinstance(rc, int) else getattr(rc, "value", None)
+        code = _rc(exc)
         if code in _REFUSED:
             event(
                 log,

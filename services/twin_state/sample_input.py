@@ -2,7 +2,8 @@
 
 A prediction carries the sample it was made from (`Prediction.real`), so while a glove's
 predictions keep coming the twin needs nothing else from that glove: half the messages of
-`always`, which a cloud twin of many gloves spends most of its CPU on (docs/scaling.md). A
+`always` (measured: 18 % less CPU at 50 gloves, not half: a prediction costs about twice a
+sample to decode, and the states are a large fixed part; docs/bench/scaling.md). A
 glove whose predictions lapse (no predictor, a shard restarting, the predictor overloaded)
 gets its own sample topic subscribed until its predictions come again; the gloves are known
 from their retained online status (as predictor shards know them) and from their
